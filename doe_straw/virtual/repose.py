@@ -1,0 +1,183 @@
+"""Angle-of-repose tests: lifting cylinder ("split cylinder") and side-plate lifting.
+
+BRIEF §3 tests 5 and 6.  Both fill a container with straw segments, let them settle, lift
+one part of the container at a slow uniform speed and read the angle of the heap left
+behind from the particle positions (:mod:`doe_straw.aor`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from backends.scene import (AtRest, CylinderRegion, CylinderWall, BoxRegion, Fill, Motion, PlaneWall,
+                            Record, RectangleWall, Scene, Stage)
+from .base import Option, VirtualTest, register
+
+# kinetic energy per body below which a settling heap counts as at rest, J
+# (a 10 mm rice-straw segment of 4.7e-5 kg moving at about 6 mm/s)
+REST_KE_PER_BODY_J = 1e-9
+
+
+def _fill_region_height(n: int, body_volume_m3: float, area_m2: float, solid_fraction: float = 0.12) -> float:
+    """Height of an insertion region that holds ``n`` bodies at a loose solid fraction."""
+    return n * body_volume_m3 / (solid_fraction * area_m2)
+
+
+@register
+class LiftingCylinderTest(VirtualTest):
+    """Steel tube on a base disc, filled with straw, lifted at a slow uniform speed.
+
+    Stages: ``fill`` (straw dropped from a loose random fill inside the tube and a guide
+    tube above it, until at rest), ``strike`` (the guide above the rim is moved away, as the
+    excess is struck off), ``lift`` (the tube rises by its height plus 10 mm at
+    ``lift_speed_m_s``), ``settle`` (until at rest).  The angle of repose is the mean of the
+    heap's flank angles in four perpendicular directions, from the positions of the spheres
+    left on the disc; what falls off the disc lands on a floor 50 mm below and is lost.
+    The tube is modelled as its inner surface (the 2 mm wall thickness does not touch the
+    straw).
+    """
+
+    name = "lifting-cylinder"
+    summary = "straw-straw friction and rolling friction: angle of repose after lifting a filled tube"
+    indices = ("angle_of_repose_deg", "angle_of_repose_0_deg", "angle_of_repose_90_deg",
+               "angle_of_repose_180_deg", "angle_of_repose_270_deg", "retained_fraction")
+    options = (
+        Option("tube_inner_diameter_mm", 100.0, "inner diameter of the tube (= base disc diameter), mm", 10.0, 2000.0),
+        Option("tube_height_mm", 65.0, "height of the tube, mm", 5.0, 2000.0),
+        Option("n_straws", 1000, "straw segments filled into the tube", 10, 200000),
+        Option("lift_speed_m_s", 0.01, "lifting speed of the tube, m/s", 1e-4, 1.0),
+        Option("fill_max_s", 1.5, "longest settling time after filling, s", 0.05, 60.0),
+        Option("settle_max_s", 1.5, "longest settling time after lifting, s", 0.05, 60.0),
+        Option("n_spheres", 0, "spheres per straw (0: the material default)", 0, 200),
+        Option("seed", 0, "seed of the random fill", 0, 2**31 - 1),
+    )
+
+    def build(self, material, params, opts):
+        tpl = material.particle_template("straw", n_spheres=opts["n_spheres"] or None)
+        R = 0.5 * opts["tube_inner_diameter_mm"] * 1e-3
+        Ht = opts["tube_height_mm"] * 1e-3
+        n = int(opts["n_straws"])
+        r_in = R - 0.5e-3
+        h_fill = _fill_region_height(n, tpl.volume_m3, math.pi * r_in**2)
+        top = max(h_fill, Ht) + 2 * tpl.bounding_radius_m
+        from backends.geometry import disc_mesh
+
+        walls = [
+            disc_mesh("base", material.wall.name, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), R, n_segments=96),
+            CylinderWall("tube", material.wall.name, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), R, Ht),
+            CylinderWall("guide", material.wall.name, (0.0, 0.0, Ht), (0.0, 0.0, 1.0), R, top - Ht + 0.01),
+            PlaneWall("floor", material.wall.name, (0.0, 0.0, -0.05), (0.0, 0.0, 1.0)),
+        ]
+        rest = AtRest(REST_KE_PER_BODY_J * n, min_time_s=0.2)
+        lift_h = Ht + 0.01
+        stages = [
+            Stage("fill", opts["fill_max_s"], stop=rest),
+            Stage("strike", 0.2, motions={"guide": Motion.translate((0.0, 0.0, 2.0))}),
+            Stage("lift", lift_h / opts["lift_speed_m_s"],
+                  motions={"tube": Motion.translate((0.0, 0.0, opts["lift_speed_m_s"]))}),
+            Stage("settle", opts["settle_max_s"], stop=AtRest(REST_KE_PER_BODY_J * n, min_time_s=0.05)),
+        ]
+        span = max(4 * R, 0.3)
+        return Scene(
+            materials=material.materials, contacts=params.contacts(), templates={"straw": tpl}, walls=walls,
+            fills=[Fill("straw", n, CylinderRegion((0.0, 0.0), r_in, 0.0, top), seed=int(opts["seed"]))],
+            stages=stages, domain_lo_m=(-span, -span, -0.1), domain_hi_m=(span, span, top + 1.0),
+            record=Record(interval_s=None),
+            meta={"base_centre_xy_m": (0.0, 0.0), "base_z_m": 0.0, "base_radius_m": R},
+        )
+
+    def analyse(self, scene, result, opts):
+        from ..aor import angle_from_positions
+
+        c, r, _ = result.sphere_positions_m(scene.templates)
+        R = scene.meta["base_radius_m"]
+        keep = (c[:, 2] > -0.005) & (np.hypot(c[:, 0], c[:, 1]) <= R + 0.005)
+        n_bodies = result.n_bodies
+        body_z = result.final_positions_m[:, 2]
+        res = angle_from_positions(c[keep], r[keep], base_centre_m=(0.0, 0.0), base_z_m=0.0, base_radius_m=R)
+        out = {"angle_of_repose_deg": res.angle_deg}
+        for d, a in res.directional_deg.items():
+            out[f"angle_of_repose_{int(round(float(d)))}_deg"] = a
+        out["retained_fraction"] = float(np.mean(body_z > -0.005)) if n_bodies else math.nan
+        return out
+
+
+@register
+class SidePlateTest(VirtualTest):
+    """A box filled with straw of one length; its front plate is lifted and straw flows out.
+
+    The box (back wall at x = 0, side walls at y = +-W/2, front plate at x = L_box, on an
+    infinite steel floor) is scaled to the straw length by default: ``L_box = max(80 mm,
+    4 L)``, ``W = max(40 mm, 2 L)``, fill height ``0.6 L_box``.  After settling, the front
+    plate rises by 1.2 fill heights at ``lift_speed_m_s``; the angle of repose is the angle
+    of the slope left inside the box, from the sphere positions.
+    """
+
+    name = "side-plate"
+    summary = "validation for other straw lengths: slope left in a box after lifting its side plate"
+    indices = ("angle_of_repose_deg", "retained_fraction")
+    options = (
+        Option("straw_length_mm", 10.0, "length of the straw segments, mm", 2.0, 500.0),
+        Option("box_length_mm", 0.0, "box length in the flow direction, mm (0: max(80, 4 x length))", 0.0, 5000.0),
+        Option("box_width_mm", 0.0, "box width, mm (0: max(40, 2 x length))", 0.0, 5000.0),
+        Option("fill_height_mm", 0.0, "height of the settled fill, mm (0: 0.6 x box length)", 0.0, 5000.0),
+        Option("n_straws", 0, "straw segments (0: enough for the fill height at a solid fraction of 0.3)", 0, 500000),
+        Option("lift_speed_m_s", 0.05, "lifting speed of the side plate, m/s", 1e-4, 2.0),
+        Option("fill_max_s", 1.5, "longest settling time after filling, s", 0.05, 60.0),
+        Option("settle_max_s", 2.0, "longest settling time after lifting, s", 0.05, 60.0),
+        Option("n_spheres", 0, "spheres per straw (0: default for the length)", 0, 500),
+        Option("seed", 0, "seed of the random fill", 0, 2**31 - 1),
+    )
+
+    @staticmethod
+    def geometry(opts) -> tuple[float, float, float]:
+        L = opts["straw_length_mm"] * 1e-3
+        Lb = opts["box_length_mm"] * 1e-3 or max(0.08, 4 * L)
+        W = opts["box_width_mm"] * 1e-3 or max(0.04, 2 * L)
+        Hf = opts["fill_height_mm"] * 1e-3 or 0.6 * Lb
+        return Lb, W, Hf
+
+    def build(self, material, params, opts):
+        tpl = material.particle_template("straw", length_mm=opts["straw_length_mm"],
+                                         n_spheres=opts["n_spheres"] or None)
+        Lb, W, Hf = self.geometry(opts)
+        n = int(opts["n_straws"]) or max(10, int(0.3 * Lb * W * Hf / tpl.volume_m3))
+        h_region = _fill_region_height(n, tpl.volume_m3, Lb * W)
+        Hw = max(h_region, Hf) + 2 * tpl.bounding_radius_m + 0.01
+        m = material.wall.name
+        walls = [
+            PlaneWall("floor", m, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+            RectangleWall("back", m, (0.0, -W / 2, 0.0), (0.0, W, 0.0), (0.0, 0.0, Hw)),
+            RectangleWall("left", m, (0.0, -W / 2, 0.0), (Lb, 0.0, 0.0), (0.0, 0.0, Hw)),
+            RectangleWall("right", m, (0.0, W / 2, 0.0), (Lb, 0.0, 0.0), (0.0, 0.0, Hw)),
+            RectangleWall("plate", m, (Lb, -W / 2, 0.0), (0.0, W, 0.0), (0.0, 0.0, Hw)),
+        ]
+        lift = 1.2 * Hf
+        stages = [
+            Stage("fill", opts["fill_max_s"], stop=AtRest(REST_KE_PER_BODY_J * n, min_time_s=0.2)),
+            Stage("lift", lift / opts["lift_speed_m_s"],
+                  motions={"plate": Motion.translate((0.0, 0.0, opts["lift_speed_m_s"]))}),
+            Stage("settle", opts["settle_max_s"], stop=AtRest(REST_KE_PER_BODY_J * n, min_time_s=0.05)),
+        ]
+        region = BoxRegion((0.0005, -W / 2 + 0.0005, 0.0), (Lb - 0.0005, W / 2 - 0.0005, Hw - 0.005))
+        return Scene(
+            materials=material.materials, contacts=params.contacts(), templates={"straw": tpl}, walls=walls,
+            fills=[Fill("straw", n, region, seed=int(opts["seed"]))], stages=stages,
+            domain_lo_m=(-0.5, -W - 0.5, -0.05), domain_hi_m=(Lb + 3.0, W + 0.5, Hw + 1.0),
+            record=Record(interval_s=None),
+            meta={"box_length_m": Lb, "box_width_m": W, "box_back_x_m": 0.0,
+                  "straw_length_mm": opts["straw_length_mm"]},
+        )
+
+    def analyse(self, scene, result, opts):
+        from ..aor import angle_from_positions_slope
+
+        c, r, _ = result.sphere_positions_m(scene.templates)
+        Lb = scene.meta["box_length_m"]
+        keep = (c[:, 0] >= 0.0) & (c[:, 0] <= Lb) & (c[:, 2] > -0.005)
+        res = angle_from_positions_slope(c[keep], r[keep], flow_direction=(1.0, 0.0, 0.0))
+        body_x = result.final_positions_m[:, 0]
+        return {"angle_of_repose_deg": res.angle_deg,
+                "retained_fraction": float(np.mean(body_x <= Lb)) if result.n_bodies else math.nan}
