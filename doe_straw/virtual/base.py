@@ -109,11 +109,24 @@ class VirtualTest:
     indices: ClassVar[tuple[str, ...]] = ()
     options: ClassVar[tuple[Option, ...]] = ()
     fixed: ClassVar[dict] = {}
+    #: axis of the repeat jitter: "vertical" for bodies resting on or sliding along a
+    #: surface (a tilt would push them into it), "horizontal" for bodies released in the air
+    jitter_axis: ClassVar[str] = "vertical"
+    #: options every test has: repeats of a deterministic DEM run differ only through these
+    common_options: ClassVar[tuple[Option, ...]] = (
+        Option("seed", 0, "repeat seed: 0 runs the nominal poses; n > 0 turns each explicitly placed body "
+               "by a random small rotation (and seeds random fills)", 0, 2**31 - 1),
+        Option("pose_jitter_deg", 2.0, "largest rotation applied to placed bodies when seed > 0, deg", 0.0, 45.0),
+    )
+
+    def all_options(self) -> tuple[Option, ...]:
+        own = {o.name for o in self.options}
+        return tuple(self.options) + tuple(o for o in self.common_options if o.name not in own)
 
     # -- options and parameters ----------------------------------------------------------
     def resolve_options(self, options: dict | None) -> dict:
         options = dict(options or {})
-        known = {o.name: o for o in self.options}
+        known = {o.name: o for o in self.all_options()}
         unknown = sorted(set(options) - set(known))
         if unknown:
             raise ConfigError(
@@ -145,6 +158,9 @@ class VirtualTest:
         opts = self.resolve_options(options)
         ps = self.resolve_parameters(material, params)
         sc = self.build(material, ps, opts)
+        if opts.get("seed", 0) and opts.get("pose_jitter_deg", 0.0) > 0 and sc.bodies:
+            sc.bodies = jitter_bodies(sc.bodies, int(opts["seed"]), float(opts["pose_jitter_deg"]),
+                                      self.jitter_axis)
         sc.meta.update({"test": self.name, "options": dict(opts), "parameters": ps.to_dict(),
                         "wall_pair": material.wall_pair, "particle_pair": material.particle_pair})
         return sc
@@ -187,6 +203,27 @@ def list_tests() -> list[VirtualTest]:
     from . import collisions, friction, repose  # noqa: F401
 
     return [REGISTRY[n]() for n in sorted(REGISTRY)]
+
+
+def jitter_bodies(bodies, seed: int, max_angle_deg: float, axis: str = "vertical"):
+    """Turn each body by a random rotation of at most ``max_angle_deg`` about the vertical
+    axis or a random horizontal axis through its centre (repeats of a physical test never
+    start alike)."""
+    import dataclasses
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for b in bodies:
+        phi = rng.uniform(0, 2 * np.pi)
+        ang = np.radians(max_angle_deg) * rng.uniform(-1, 1)
+        ax = np.array([np.cos(phi), np.sin(phi), 0.0]) if axis == "horizontal" else np.array([0.0, 0.0, 1.0])
+        dq = np.concatenate([[np.cos(ang / 2)], np.sin(ang / 2) * ax])
+        w1, x1, y1, z1 = dq
+        w2, x2, y2, z2 = b.quaternion
+        q = (w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+             w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2)
+        out.append(dataclasses.replace(b, quaternion=tuple(float(v) for v in q)))
+    return out
 
 
 # -- shared analysis helpers -------------------------------------------------------------------

@@ -73,6 +73,7 @@ class DropTest(VirtualTest):
         Option("record_interval_ms", 0.2, "trajectory frame interval, ms", 0.01, 10.0),
     )
     fixed = _FRICTIONLESS_WALL
+    jitter_axis = "horizontal"
 
     def build(self, material, params, opts):
         tpl = _particle(material, opts["particle"], opts["n_spheres"])
