@@ -93,7 +93,7 @@ def _run_tests(args) -> int:
         print(f"{t.name}: {t.summary}")
         print(f"  indices: {', '.join(t.indices)}")
         for o in t.all_options():
-            print(f"  --option {o.name}={o.default!s:<10}  {o.doc}")
+            print(f"  --option {o.name + '=' + str(o.default):34s} {o.doc}")
     return 0
 
 
