@@ -1,0 +1,1228 @@
+"""Campaign files: the YAML schema, its validation and the resolved campaign.
+
+A campaign file describes a whole calibration: the material, the physical measurements, the
+backend and execution settings and an ordered list of steps (see ``docs/campaigns.md`` for
+every key).  :func:`load_campaign` reads and validates it completely before anything is
+simulated:
+
+* unknown keys are errors (with the key path, the file, the line and the accepted keys);
+  so are duplicate keys, which YAML itself silently collapses;
+* wrong types, missing required keys;
+* references to missing steps, later steps or measurements;
+* physically impossible values (a restitution coefficient outside (0, 1], a negative
+  friction coefficient, ``low >= high``), also for the points a design puts outside the
+  factor ranges (the axial points of a circumscribed CCD);
+* unknown tests and test options (asked of the virtual test itself,
+  :meth:`~doe_straw.virtual.base.VirtualTest.resolve_options`), and scenes that cannot be
+  built with the given options.
+
+All problems found are reported together in one :class:`CampaignConfigError`; each names
+the key path (``steps[2].factors['straw-steel.rolling_friction']``), the value and what is
+accepted.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import numbers
+import re
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from backends import BACKEND_NAMES
+from backends.scene import Material
+from ..errors import ConfigError, DoeStrawError
+from ..materials import DEFAULT_MEASUREMENTS, PARAMETER_NAMES, MaterialDef, default_parameters
+
+__all__ = [
+    "Campaign",
+    "Step",
+    "Target",
+    "Compare",
+    "Verification",
+    "FromStep",
+    "Problem",
+    "CampaignConfigError",
+    "load_campaign",
+    "parse_campaign",
+    "material_to_dict",
+    "material_from_dict",
+    "DESIGN_TYPES",
+    "SURROGATES",
+]
+
+DESIGN_TYPES = ("sweep", "ccd", "bbd", "factorial", "lhs", "pb")
+SURROGATES = ("linear", "quadratic", "cubic", "gp")
+RULES = ("closest_to_centre", "closest_to_reference")
+_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
+_PLAIN_KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+# --- errors --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Problem:
+    """One problem of a campaign file: where (key path, file, line) and what."""
+
+    path: str
+    message: str
+    file: str = ""
+    line: int | None = None
+
+    def render(self) -> str:
+        where = self.file or "<campaign>"
+        if self.line is not None:
+            where += f":{self.line}"
+        return f"{where}: {self.path or '<top level>'}: {self.message}"
+
+
+class CampaignConfigError(ConfigError):
+    """A campaign file does not validate; ``problems`` lists every :class:`Problem` found."""
+
+    def __init__(self, problems: list[Problem]):
+        self.problems = sorted(problems, key=lambda p: (p.line is None, p.line or 0))
+        if len(self.problems) == 1:
+            msg = self.problems[0].render()
+        else:
+            msg = f"{len(self.problems)} problems in the campaign file:\n" + "\n".join(
+                "  " + p.render() for p in self.problems)
+        super().__init__(msg)
+
+
+# --- resolved campaign -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FromStep:
+    """A fixed parameter taken from an earlier step's calibrated value of the same key."""
+
+    step: str
+
+
+@dataclass
+class Target:
+    """A measured value a response index must reproduce (one per index)."""
+
+    index: str
+    value: float
+    spread: float | None
+    source: str          # e.g. "straw_steel_collision.rebound_height_mm at release_height_mm=70"
+
+    def to_dict(self) -> dict:
+        return {"index": self.index, "value": self.value, "spread": self.spread, "source": self.source}
+
+
+@dataclass
+class Compare:
+    """One index compared in verification: a measured value (or list of repeat values) per case."""
+
+    index: str
+    measured: list            # one entry per case: float, or list of floats (one per repeat)
+    source: str
+    tolerance: float | None
+
+
+@dataclass
+class Verification:
+    """Runs with the calibrated parameters and their statistical comparison."""
+
+    cases: list[dict]         # raw option overrides per case (merged over the step options)
+    options: list[dict]       # fully resolved options per case (without the repeat seed)
+    repeats: int
+    compare: list[Compare]
+    alpha: float
+
+
+@dataclass
+class Step:
+    """A validated step.  ``factors`` is empty for a verification-only step."""
+
+    name: str
+    position: int
+    test: str
+    options: dict             # raw options of the step (user keys only)
+    resolved_options: dict    # all options of the test, defaults filled in
+    factors: list[tuple[str, float, float]] = field(default_factory=list)
+    declared_factors: list[str] = field(default_factory=list)  # every key under 'factors', valid or not
+    design: dict | None = None              # {"type": ..., **arguments}
+    design_table: Any = None                # pandas DataFrame (designs module layout)
+    surrogate: str | None = None
+    surrogate_options: dict = field(default_factory=dict)
+    targets: list[Target] = field(default_factory=list)
+    rule: str = "closest_to_centre"
+    reference: dict | None = None
+    fixed: dict = field(default_factory=dict)  # key -> float | FromStep
+    verification: Verification | None = None
+    repeats: int = 1
+    min_runs: int | None = None
+    seeded: bool = False                    # the test takes a ``seed`` option
+    options_ok: bool = True
+    n_terms: int = 0
+    min_fit_runs: int = 0
+    planned_design_runs: int = 0
+    planned_verification_runs: int = 0
+    config_hash: str = ""
+
+    @property
+    def calibrates(self) -> bool:
+        return bool(self.factors)
+
+    @property
+    def factor_names(self) -> list[str]:
+        return [f[0] for f in self.factors]
+
+
+@dataclass
+class Campaign:
+    """A validated campaign file."""
+
+    name: str
+    path: Path | None
+    description: str
+    material: MaterialDef
+    measurements: dict
+    base_parameters: dict     # full parameter table the runs start from
+    backend: str
+    backend_options: dict
+    workers: int
+    scheduler: str | None
+    store_path: Path
+    steps: list[Step]
+    raw: dict = field(repr=False, default_factory=dict)
+
+    def step(self, name: str) -> Step:
+        for s in self.steps:
+            if s.name == name:
+                return s
+        raise ConfigError(f"campaign {self.name!r} has no step {name!r}; steps: {[s.name for s in self.steps]}.")
+
+
+# --- material <-> plain dict ----------------------------------------------------------------------
+def material_to_dict(m: MaterialDef) -> dict:
+    """JSON-ready description of a material definition (part of a run's identity)."""
+    def mat(x: Material) -> dict:
+        return {"name": x.name, "poisson": float(x.poisson), "density_kg_m3": float(x.density_kg_m3),
+                "shear_modulus_pa": float(x.shear_modulus_pa)}
+    return {"particle": mat(m.particle), "wall": mat(m.wall), "length_mm": float(m.length_mm),
+            "diameter_mm": float(m.diameter_mm), "n_spheres": None if m.n_spheres is None else int(m.n_spheres)}
+
+
+def material_from_dict(d: Mapping) -> MaterialDef:
+    """Inverse of :func:`material_to_dict`."""
+    def mat(x: Mapping) -> Material:
+        return Material(x["name"], float(x["poisson"]), float(x["density_kg_m3"]), float(x["shear_modulus_pa"]))
+    return MaterialDef(mat(d["particle"]), mat(d["wall"]), float(d["length_mm"]), float(d["diameter_mm"]),
+                       d.get("n_spheres"))
+
+
+# --- YAML with line numbers ---------------------------------------------------------------------
+def _load_yaml(text: str, file: str) -> tuple[Any, dict, list[Problem]]:
+    """Parse YAML; return the data, {path tuple: line} and problems (duplicate keys)."""
+    loader = yaml.SafeLoader(text)
+    try:
+        node = loader.get_single_node()
+        data = loader.construct_document(node) if node is not None else None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = mark.line + 1 if mark is not None else None
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise CampaignConfigError([Problem("", f"not valid YAML: {problem}", file, line)]) from None
+    finally:
+        loader.dispose()
+    marks: dict[tuple, int] = {}
+    problems: list[Problem] = []
+
+    def walk(n, path):
+        if isinstance(n, yaml.MappingNode):
+            seen = {}
+            for k, v in n.value:
+                key = str(k.value) if isinstance(k, yaml.ScalarNode) else "?"
+                p = path + (key,)
+                if key in seen and key != "<<":
+                    problems.append(Problem(_fmt_path(p), f"duplicate key {key!r} (first given on line "
+                                                          f"{seen[key]}); give each key once", file,
+                                            k.start_mark.line + 1))
+                seen[key] = k.start_mark.line + 1
+                marks.setdefault(p, k.start_mark.line + 1)
+                walk(v, p)
+        elif isinstance(n, yaml.SequenceNode):
+            for i, v in enumerate(n.value):
+                p = path + (i,)
+                marks.setdefault(p, v.start_mark.line + 1)
+                walk(v, p)
+
+    if node is not None:
+        walk(node, ())
+    return data, marks, problems
+
+
+def _fmt_path(path: tuple) -> str:
+    out = ""
+    for p in path:
+        if isinstance(p, int):
+            out += f"[{p}]"
+        elif _PLAIN_KEY.match(p):
+            out += ("." if out else "") + p
+        else:
+            out += f"[{p!r}]"
+    return out
+
+
+def _show(v: Any) -> str:
+    text = repr(v)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _kind(v: Any) -> str:
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "a boolean"
+    if isinstance(v, numbers.Integral):
+        return "an integer"
+    if isinstance(v, numbers.Real):
+        return "a number"
+    if isinstance(v, str):
+        return "a string"
+    if isinstance(v, Mapping):
+        return "a mapping"
+    if isinstance(v, list):
+        return "a list"
+    return type(v).__name__
+
+
+class _Invalid(Exception):
+    """Internal: a value was reported as a problem; stop looking at this branch."""
+
+
+class _Validator:
+    def __init__(self, file: str, marks: dict):
+        self.file = file
+        self.marks = marks
+        self.problems: list[Problem] = []
+
+    def line(self, path: tuple) -> int | None:
+        p = tuple(path)
+        while p:
+            if p in self.marks:
+                return self.marks[p]
+            p = p[:-1]
+        return None
+
+    def err(self, path: tuple, message: str) -> None:
+        self.problems.append(Problem(_fmt_path(tuple(path)), message, self.file, self.line(path)))
+
+    def fail(self, path: tuple, message: str):
+        self.err(path, message)
+        raise _Invalid
+
+    # -- type checks -------------------------------------------------------------------------
+    def mapping(self, value, path, keys: Mapping[str, bool], what: str = "a mapping") -> dict:
+        """A mapping whose keys are among ``keys`` (name -> required)."""
+        if not isinstance(value, Mapping):
+            self.fail(path, f"must be {what}; got {_kind(value)} {_show(value)}")
+        accepted = ", ".join(sorted(keys))
+        for k in value:
+            if str(k) not in keys:
+                hint = _close(str(k), keys)
+                self.err(tuple(path) + (str(k),),
+                         f"unknown key {str(k)!r}{hint}; accepted keys here: {accepted}")
+        for k, req in keys.items():
+            if req and k not in value:
+                self.err(path, f"missing required key {k!r}; accepted keys here: {accepted}")
+        return {str(k): v for k, v in value.items()}
+
+    def string(self, value, path, choices=None) -> str:
+        if not isinstance(value, str) or not value.strip():
+            extra = f" (one of {', '.join(choices)})" if choices else ""
+            self.fail(path, f"must be a non-empty string{extra}; got {_kind(value)} {_show(value)}")
+        if choices is not None and value not in choices:
+            self.fail(path, f"{value!r} is not accepted; accepted: {', '.join(choices)}")
+        return value
+
+    def number(self, value, path, what="a number") -> float:
+        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(float(value)):
+            self.fail(path, f"must be {what}; got {_kind(value)} {_show(value)}")
+        return float(value)
+
+    def integer(self, value, path, minimum: int) -> int:
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+            self.fail(path, f"must be an integer >= {minimum}; got {_kind(value)} {_show(value)}")
+        return int(value)
+
+    def pair(self, value, path) -> tuple[float, float]:
+        if not isinstance(value, list) or len(value) != 2:
+            self.fail(path, f"must be a range [low, high] of two numbers; got {_kind(value)} {_show(value)}")
+        lo = self.number(value[0], tuple(path) + (0,), "a number (low end of the range)")
+        hi = self.number(value[1], tuple(path) + (1,), "a number (high end of the range)")
+        return lo, hi
+
+
+def _close(key: str, keys) -> str:
+    import difflib
+
+    m = difflib.get_close_matches(key, list(keys), n=1, cutoff=0.75)
+    return f" (did you mean {m[0]!r}?)" if m else ""
+
+
+def _run(fn, *args, **kw):
+    """Call fn; a _Invalid raised inside only stops that branch (its problem is recorded)."""
+    try:
+        return fn(*args, **kw)
+    except _Invalid:
+        return None
+
+
+# --- parameters and physics ------------------------------------------------------------------------
+def _parameter_key(v: _Validator, material: MaterialDef, key, path) -> str:
+    pairs = (material.wall_pair, material.particle_pair)
+    accepted = f"'<pair>.<name>' with pair {' or '.join(pairs)} and name {', '.join(PARAMETER_NAMES)}"
+    if not isinstance(key, str) or "." not in key:
+        v.fail(path, f"{_show(key)} is not a parameter key; accepted: {accepted}")
+    pair, name = key.rsplit(".", 1)
+    parts = pair.split("-")
+    if len(parts) == 2 and f"{parts[1]}-{parts[0]}" in pairs:
+        pair = f"{parts[1]}-{parts[0]}"
+    if pair not in pairs:
+        v.fail(path, f"unknown material pair {pair!r} in parameter {key!r}; accepted pairs: {', '.join(pairs)}")
+    if name not in PARAMETER_NAMES:
+        v.fail(path, f"unknown parameter name {name!r} in {key!r}; accepted names: {', '.join(PARAMETER_NAMES)}")
+    return f"{pair}.{name}"
+
+
+def physical_problem(key: str, value: float) -> str | None:
+    """Why ``value`` is impossible for parameter ``key`` (None when it is possible)."""
+    name = key.rsplit(".", 1)[-1]
+    if name == "restitution":
+        if not (0.0 < value <= 1.0):
+            return f"a coefficient of restitution must be in (0, 1]; got {value:g}"
+    elif value < 0.0:
+        return f"a {name.replace('_', ' ')} coefficient must be >= 0; got {value:g}"
+    return None
+
+
+def _range_problem(key: str, lo: float, hi: float) -> str | None:
+    if not lo < hi:
+        return f"needs low < high; got [{lo:g}, {hi:g}]"
+    name = key.rsplit(".", 1)[-1]
+    if name == "restitution" and not (0.0 < lo and hi <= 1.0):
+        return f"a range of a coefficient of restitution must lie in (0, 1]; got [{lo:g}, {hi:g}]"
+    if name != "restitution" and lo < 0.0:
+        return f"a range of a {name.replace('_', ' ')} coefficient must be >= 0; got [{lo:g}, {hi:g}]"
+    return None
+
+
+def _round(v: float) -> float:
+    """Parameter values as they enter runs: 12 significant digits (stable run keys)."""
+    return float(f"{float(v):.12g}")
+
+
+# --- measurements ----------------------------------------------------------------------------------
+def _lookup(v: _Validator, meas: Mapping, key, path) -> tuple[Any, Mapping, str]:
+    """Value of a dotted measurement key, its parent mapping and its last name."""
+    if not isinstance(key, str) or not key:
+        v.fail(path, f"must be a measurement key such as 'straw_steel_collision.rebound_height_mm'; "
+                     f"got {_kind(key)} {_show(key)}")
+    parts = key.split(".")
+    node: Any = meas
+    parent: Mapping = meas
+    for i, part in enumerate(parts):
+        if not isinstance(node, Mapping) or part not in node:
+            where = ".".join(parts[:i]) or "the measurements"
+            have = sorted(map(str, node)) if isinstance(node, Mapping) else []
+            v.fail(path, f"measurement {key!r} not found: {where} has no {part!r}; "
+                         f"accepted: {', '.join(have) if have else '(nothing below it)'}")
+        parent, node = node, node[part]
+    return node, parent, parts[-1]
+
+
+def _numbers(v: _Validator, value, key: str, path) -> float | list[float]:
+    if isinstance(value, list) and value and all(
+            isinstance(x, numbers.Real) and not isinstance(x, bool) for x in value):
+        return [float(x) for x in value]
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
+        return float(value)
+    v.fail(path, f"measurement {key!r} must be a number or a list of numbers; got {_kind(value)} {_show(value)}")
+
+
+def _pick_at(v: _Validator, parent: Mapping, key: str, name: str, values, at_name: str, at_value, path):
+    """The element of ``values`` where the sibling list ``at_name`` equals ``at_value``."""
+    section = key.rsplit(".", 1)[0] if "." in key else ""
+    if at_name not in parent:
+        v.fail(path, f"measurement section {section or '(top)'!r} has no list {at_name!r} to match; "
+                     f"accepted: {', '.join(sorted(k for k in map(str, parent) if k != name))}")
+    axis = parent[at_name]
+    if not isinstance(axis, list) or not all(isinstance(x, numbers.Real) for x in axis):
+        v.fail(path, f"measurement {section}.{at_name} must be a list of numbers to match against; got {_show(axis)}")
+    if not isinstance(values, list) or len(values) != len(axis):
+        v.fail(path, f"measurement {key!r} must be a list as long as {section}.{at_name} ({len(axis)}) "
+                     f"to pick an element by it; got {_show(values)}")
+    if isinstance(at_value, bool) or not isinstance(at_value, numbers.Real):
+        v.fail(path, f"the value to match in {section}.{at_name} must be a number; got {_show(at_value)}")
+    hits = [i for i, x in enumerate(axis) if math.isclose(float(x), float(at_value), rel_tol=1e-9, abs_tol=1e-12)]
+    if not hits:
+        v.fail(path, f"{at_name}={at_value:g} is not among the measured {section}.{at_name}; "
+                     f"accepted: {', '.join(f'{float(x):g}' for x in axis)}")
+    return values[hits[0]]
+
+
+# --- the schema ----------------------------------------------------------------------------------------
+TOP_KEYS = {"name": True, "description": False, "material": False, "measurements": False,
+            "parameters": False, "backend": False, "execution": False, "steps": True}
+EXECUTION_KEYS = {"workers": False, "scheduler": False, "store": False}
+BACKEND_KEYS = {"name": True, "options": False}
+STEP_KEYS = {"name": True, "test": True, "description": False, "options": False, "factors": False,
+             "design": False, "surrogate": False, "targets": False, "inversion": False, "fixed": False,
+             "verification": False, "repeats": False, "min_runs": False}
+CALIBRATION_ONLY = ("design", "surrogate", "targets", "inversion", "min_runs")
+FACTOR_KEYS = {"range": False, "range_from": False}
+DESIGN_KEYS = {
+    "sweep": {"type": True, "levels": False, "values": False},
+    "ccd": {"type": True, "alpha": False, "center": False, "kind": False},
+    "bbd": {"type": True, "center": False},
+    "factorial": {"type": True, "levels": False},
+    "lhs": {"type": True, "samples": True, "seed": False, "criterion": False},
+    "pb": {"type": True},
+}
+SURROGATE_KEYS = {"name": True, "options": False}
+TARGET_KEYS = {"index": True, "measurement": False, "value": False, "at": False, "spread": False}
+INVERSION_KEYS = {"rule": False, "reference": False}
+VERIFICATION_KEYS = {"cases": False, "repeats": False, "compare": True, "alpha": False}
+COMPARE_KEYS = {"index": True, "measurement": False, "value": False, "match": False, "tolerance": False}
+
+
+def load_campaign(path: str | Path) -> Campaign:
+    """Read and fully validate a campaign file.
+
+    Raises
+    ------
+    CampaignConfigError
+        Every problem found, each with key path, file, line, value and what is accepted.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise CampaignConfigError([Problem("", f"cannot read the campaign file: {exc.strerror or exc}", str(p))]) from None
+    return parse_campaign(text, p)
+
+
+def parse_campaign(text: str, path: str | Path | None = None) -> Campaign:
+    """Validate campaign YAML text; ``path`` names the file (relative paths resolve against it)."""
+    p = Path(path) if path is not None else None
+    file = str(p) if p is not None else "<campaign>"
+    data, marks, problems = _load_yaml(text, file)
+    v = _Validator(file, marks)
+    v.problems.extend(problems)
+    campaign = _run(_campaign, v, data, p)
+    if v.problems or campaign is None:
+        if not v.problems:  # pragma: no cover - defensive
+            v.err((), "the campaign could not be read")
+        raise CampaignConfigError(v.problems)
+    return campaign
+
+
+def _base_dir(p: Path | None) -> Path:
+    return p.parent if p is not None else Path.cwd()
+
+
+def _campaign(v: _Validator, data, p: Path | None) -> Campaign:
+    top = v.mapping(data, (), TOP_KEYS, "a mapping of campaign keys")
+    base = _base_dir(p)
+    name = _run(v.string, top.get("name"), ("name",)) if "name" in top else None
+    if name is not None and not _NAME_RE.match(name):
+        v.err(("name",), f"{name!r}: a campaign name holds letters, digits, '_', '-' and '.' only")
+    description = top.get("description", "") or ""
+    if not isinstance(description, str):
+        v.err(("description",), f"must be a string; got {_kind(description)}")
+        description = ""
+
+    material = _run(_material, v, top.get("material"), base)
+    measurements = _run(_measurements, v, top.get("measurements"), base)
+    if material is None or measurements is None:
+        raise _Invalid
+    params = _run(_parameters, v, top.get("parameters"), material) or {}
+    backend, backend_options = _run(_backend, v, top.get("backend")) or ("numba", {})
+    workers, scheduler, store = _run(_execution, v, top.get("execution")) or (1, None, None)
+    if store is None:
+        stem = p.stem if p is not None else (name or "campaign")
+        store_path = base / f"{stem}.sqlite"
+    else:
+        store_path = Path(store) if Path(store).is_absolute() else base / store
+    steps: list[Step] = []
+    raw_steps = top.get("steps")
+    if "steps" in top:
+        if not isinstance(raw_steps, list) or not raw_steps:
+            v.err(("steps",), f"must be a non-empty list of steps; got {_kind(raw_steps)} {_show(raw_steps)}")
+        else:
+            names_seen: dict[str, int] = {}
+            for i, raw in enumerate(raw_steps):
+                st = _run(_step, v, raw, ("steps", i), i, material, measurements, params, steps, names_seen)
+                if st is not None:
+                    steps.append(st)
+    if name is None:
+        raise _Invalid
+    return Campaign(name=name, path=p, description=description, material=material, measurements=measurements,
+                    base_parameters=params, backend=backend, backend_options=backend_options, workers=workers,
+                    scheduler=scheduler, store_path=store_path, steps=steps, raw=top)
+
+
+def _file_ref(v: _Validator, value, path, base: Path) -> Path | None:
+    if isinstance(value, Mapping) and set(map(str, value)) == {"file"}:
+        f = value["file"]
+        if not isinstance(f, str) or not f:
+            v.fail(tuple(path) + ("file",), f"must be a file path (relative to the campaign file); got {_show(f)}")
+        fp = Path(f)
+        return fp if fp.is_absolute() else base / fp
+    return None
+
+
+def _material(v: _Validator, value, base: Path) -> MaterialDef:
+    path = ("material",)
+    if value is None:
+        return MaterialDef.from_file(None)
+    fp = _file_ref(v, value, path, base)
+    try:
+        if fp is not None:
+            if not fp.is_file():
+                v.fail(path + ("file",), f"material file {str(fp)!r} does not exist")
+            return MaterialDef.from_file(fp)
+        if not isinstance(value, Mapping):
+            v.fail(path, f"must be {{file: PATH}} or an inline mapping with 'materials' and 'particle'; "
+                         f"got {_kind(value)} {_show(value)}")
+        v.mapping(value, path, {"materials": True, "particle": False})
+        return MaterialDef.from_mapping(value, source="material")
+    except DoeStrawError as exc:
+        v.fail(path, str(exc))
+
+
+def _measurements(v: _Validator, value, base: Path) -> dict:
+    from ..physical import load_measurements
+
+    path = ("measurements",)
+    if value is None:
+        return load_measurements(DEFAULT_MEASUREMENTS)
+    fp = _file_ref(v, value, path, base)
+    if fp is not None:
+        try:
+            return load_measurements(fp)
+        except DoeStrawError as exc:
+            v.fail(path + ("file",), str(exc))
+    if not isinstance(value, Mapping):
+        v.fail(path, f"must be {{file: PATH}} or an inline mapping of measurement sections; got {_kind(value)}")
+    return dict(value)
+
+
+def _parameters(v: _Validator, value, material: MaterialDef) -> dict:
+    out = default_parameters(material).to_dict()
+    if value is None:
+        return out
+    if not isinstance(value, Mapping):
+        v.fail(("parameters",), f"must be a mapping parameter key -> value such as "
+                                f"{{{material.wall_pair}.restitution: 0.36}}; got {_kind(value)}")
+    for k, x in value.items():
+        path = ("parameters", str(k))
+        key = _run(_parameter_key, v, material, k, path)
+        num = _run(v.number, x, path)
+        if key is None or num is None:
+            continue
+        why = physical_problem(key, num)
+        if why:
+            v.err(path, why)
+            continue
+        out[key] = _round(num)
+    return out
+
+
+def _backend(v: _Validator, value) -> tuple[str, dict]:
+    from .runner import known_backends
+
+    path = ("backend",)
+    if value is None:
+        return "numba", {}
+    if isinstance(value, str):
+        value = {"name": value}
+    b = v.mapping(value, path, BACKEND_KEYS, "a backend name or {name: NAME, options: {...}}")
+    name = v.string(b.get("name"), path + ("name",))
+    names = known_backends()
+    if name not in names:
+        v.fail(path + ("name",), f"unknown backend {name!r}; accepted: {', '.join(names)}")
+    opts = b.get("options") or {}
+    if not isinstance(opts, Mapping):
+        v.fail(path + ("options",), f"must be a mapping of backend options; got {_kind(opts)}")
+    return name, dict(opts)
+
+
+def _execution(v: _Validator, value) -> tuple[int, str | None, str | None]:
+    path = ("execution",)
+    if value is None:
+        return 1, None, None
+    e = v.mapping(value, path, EXECUTION_KEYS)
+    workers = _run(v.integer, e.get("workers", 1), path + ("workers",), 1) or 1
+    sched = e.get("scheduler")
+    if sched is not None:
+        sched = _run(v.string, sched, path + ("scheduler",))
+    store = e.get("store")
+    if store is not None:
+        store = _run(v.string, store, path + ("store",))
+    return workers, sched, store
+
+
+# --- steps --------------------------------------------------------------------------------------------
+def _n_terms(surrogate: str, options: dict, k: int) -> int:
+    if surrogate == "gp":
+        return 2
+    degree = {"linear": 1, "quadratic": 2, "cubic": 3}[surrogate]
+    if options.get("interactions", True) is False:
+        return 1 + k * degree
+    return math.comb(k + degree, degree)
+
+
+def _step(v: _Validator, raw, path, position, material, meas, params, earlier: list[Step], names_seen) -> Step:
+    from ..virtual import get_test
+    from ..virtual.base import REGISTRY
+
+    s = v.mapping(raw, path, STEP_KEYS, "a step mapping")
+    name = v.string(s.get("name"), path + ("name",)) if "name" in s else None
+    if name is not None:
+        if not _NAME_RE.match(name):
+            v.err(path + ("name",), f"{name!r}: a step name holds letters, digits, '_', '-' and '.' only")
+        if name in names_seen:
+            v.err(path + ("name",), f"step name {name!r} is already used by steps[{names_seen[name]}]; "
+                                    f"step names must be distinct")
+        names_seen.setdefault(name, position)
+    tname = v.string(s.get("test"), path + ("test",)) if "test" in s else None
+    if tname is None or name is None:
+        raise _Invalid
+    try:
+        test = get_test(tname)
+    except ConfigError:
+        get_test("drop")  # fill the registry for the message
+        v.fail(path + ("test",), f"unknown test {tname!r}; accepted: {', '.join(sorted(REGISTRY))}")
+
+    # options ----------------------------------------------------------------------------------
+    options = s.get("options") or {}
+    if not isinstance(options, Mapping):
+        v.fail(path + ("options",), f"must be a mapping of test options; got {_kind(options)}")
+    options = {str(k): x for k, x in options.items()}
+    resolved = _resolve_options(v, test, options, path + ("options",))
+    options_ok = resolved is not None
+    if not options_ok:
+        resolved = test.resolve_options({})   # go on checking the rest of the step
+    seeded = any(o.name == "seed" for o in test.options)
+
+    fixed_by_test = {k.replace("<wall>", material.wall_pair).replace("<particle>", material.particle_pair): x
+                     for k, x in test.fixed.items()}
+    repeats = _run(v.integer, s.get("repeats", 1), path + ("repeats",), 1) or 1
+
+    # factors -----------------------------------------------------------------------------------
+    factors: list[tuple[str, float, float]] = []
+    raw_f = s.get("factors")
+    if raw_f is not None:
+        if not isinstance(raw_f, Mapping) or not raw_f:
+            v.fail(path + ("factors",), f"must be a non-empty mapping parameter key -> [low, high] or "
+                                        f"{{range_from: MEASUREMENT}}; got {_kind(raw_f)} {_show(raw_f)}")
+        for k, spec in raw_f.items():
+            fp = path + ("factors", str(k))
+            f = _run(_factor, v, material, meas, k, spec, fp, fixed_by_test, tname)
+            if f is not None:
+                factors.append(f)
+    factors_ok = raw_f is None or len(factors) == len(raw_f)
+    calibrates = raw_f is not None
+    if not calibrates:
+        for k in CALIBRATION_ONLY:
+            if k in s:
+                v.err(path + (k,), f"'{k}' belongs to a calibration step, and this step has no 'factors'; "
+                                   f"give 'factors' or remove '{k}'")
+        if "verification" not in s:
+            v.err(path, "a step without 'factors' only verifies, so it needs 'verification'")
+
+    # fixed -------------------------------------------------------------------------------------
+    fixed = _run(_fixed, v, material, s.get("fixed"), path + ("fixed",), earlier, [f[0] for f in factors],
+                 fixed_by_test, tname, names_seen) or {}
+
+    declared = []
+    for k in (raw_f if isinstance(raw_f, Mapping) else {}):
+        parts = str(k).rsplit(".", 1)
+        pair = parts[0].split("-")
+        if len(parts) == 2 and len(pair) == 2 and f"{pair[1]}-{pair[0]}" in (material.wall_pair, material.particle_pair):
+            k = f"{pair[1]}-{pair[0]}.{parts[1]}"
+        declared.append(str(k))
+    step = Step(name=name, position=position, test=tname, options=options, resolved_options=resolved,
+                factors=factors, declared_factors=declared, fixed=fixed, repeats=repeats, seeded=seeded,
+                options_ok=options_ok)
+    step.config_hash = hashlib.sha256(json.dumps(_jsonable(raw), sort_keys=True).encode()).hexdigest()[:16]
+
+    # a scene must build with these options (catches geometry the options cannot hold)
+    if options_ok:
+        _check_scene(v, test, material, params, fixed, resolved, path + ("options",))
+
+    if calibrates:
+        _run(_calibration, v, step, s, path, material, meas, test, factors_ok)
+    if "verification" in s:
+        step.verification = _run(_verification, v, s["verification"], path + ("verification",), step, test,
+                                 material, meas, params)
+        if step.verification is not None:
+            n_cases = len({json.dumps(o, sort_keys=True) for o in step.verification.options})
+            step.planned_verification_runs = n_cases * (step.verification.repeats if seeded else 1)
+    return step
+
+
+def _jsonable(x):
+    return json.loads(json.dumps(x, default=str))
+
+
+def _resolve_options(v: _Validator, test, options: dict, path) -> dict | None:
+    known = {o.name for o in test.options}
+    unknown = [k for k in options if k not in known]
+    for k in unknown:
+        v.err(path + (k,), f"unknown option {k!r} for test '{test.name}'{_close(k, known)}; "
+                           f"accepted: {', '.join(sorted(known))}")
+    if unknown:
+        return None
+    try:
+        return test.resolve_options(options)
+    except ConfigError as exc:
+        bad = re.search(r"option '([^']+)'", str(exc))
+        v.err(path + ((bad.group(1),) if bad and bad.group(1) in options else ()), str(exc))
+        return None
+
+
+def _check_scene(v, test, material, params, fixed, resolved, path) -> None:
+    trial = dict(params)
+    for k, x in fixed.items():
+        if not isinstance(x, FromStep):
+            trial[k] = x
+    try:
+        test.scene(material, trial, resolved)
+    except DoeStrawError as exc:
+        v.err(path, f"the test '{test.name}' cannot build its scene with these options: {exc}")
+
+
+def _factor(v, material, meas, k, spec, path, fixed_by_test, tname) -> tuple[str, float, float]:
+    key = _parameter_key(v, material, k, path)
+    if key in fixed_by_test:
+        v.fail(path, f"{key} is fixed to {fixed_by_test[key]:g} by the test '{tname}', so it cannot be a factor "
+                     f"of it; choose another test or another parameter")
+    if isinstance(spec, list):
+        lo, hi = v.pair(spec, path)
+    else:
+        f = v.mapping(spec, path, FACTOR_KEYS, "a range [low, high], {range: [low, high]} or "
+                                               "{range_from: MEASUREMENT}")
+        if ("range" in f) == ("range_from" in f):
+            v.fail(path, "give exactly one of 'range' ([low, high]) and 'range_from' (a measurement key "
+                         "holding [low, high])")
+        if "range" in f:
+            lo, hi = v.pair(f["range"], path + ("range",))
+        else:
+            val, _, _ = _lookup(v, meas, f["range_from"], path + ("range_from",))
+            if not (isinstance(val, list) and len(val) == 2 and all(
+                    isinstance(x, numbers.Real) and not isinstance(x, bool) for x in val)):
+                v.fail(path + ("range_from",), f"measurement {f['range_from']!r} must hold a range [low, high]; "
+                                               f"got {_show(val)}")
+            lo, hi = float(val[0]), float(val[1])
+    why = _range_problem(key, lo, hi)
+    if why:
+        v.fail(path, why)
+    return key, _round(lo), _round(hi)
+
+
+def _fixed(v, material, value, path, earlier: list[Step], factor_keys, fixed_by_test, tname, names_seen) -> dict:
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        v.fail(path, f"must be a mapping parameter key -> value or {{from: STEP}}; got {_kind(value)}")
+    out = {}
+    for k, x in value.items():
+        p = path + (str(k),)
+        key = _run(_parameter_key, v, material, k, p)
+        if key is None:
+            continue
+        if key in factor_keys:
+            v.err(p, f"{key} is a factor of this step; it cannot also be fixed")
+            continue
+        if key in fixed_by_test:
+            v.err(p, f"{key} is fixed to {fixed_by_test[key]:g} by the test '{tname}'; remove it here")
+            continue
+        if isinstance(x, Mapping):
+            m = _run(v.mapping, x, p, {"from": True}, "a number or {from: STEP}")
+            if m is None or "from" not in m:
+                continue
+            ref = m["from"]
+            names = [s.name for s in earlier]
+            if isinstance(ref, str) and ref not in names and names_seen.get(ref, 10**9) < path[1]:
+                continue  # an earlier step with problems of its own (reported there)
+            if not isinstance(ref, str) or ref not in names:
+                v.err(p + ("from",), f"{_show(ref)} is not an earlier step; accepted: "
+                                     f"{', '.join(names) if names else '(no earlier step)'}")
+                continue
+            src = next(s for s in earlier if s.name == ref)
+            if key not in src.factor_names and key in src.declared_factors:
+                continue  # that step's factor has a problem of its own (reported there)
+            if key not in src.factor_names:
+                v.err(p + ("from",), f"step {ref!r} does not calibrate {key}; it calibrates "
+                                     f"{', '.join(src.factor_names) if src.factor_names else 'nothing'}")
+                continue
+            out[key] = FromStep(ref)
+        else:
+            num = _run(v.number, x, p, "a number or {from: STEP}")
+            if num is None:
+                continue
+            why = physical_problem(key, num)
+            if why:
+                v.err(p, why)
+                continue
+            out[key] = _round(num)
+    return out
+
+
+def _calibration(v: _Validator, step: Step, s: dict, path, material, meas, test, factors_ok: bool = True) -> None:
+    from ..designs import (box_behnken, central_composite, full_factorial, latin_hypercube,
+                           level_sweep, plackett_burman)
+    from ..factors import Factor, FactorSpace
+
+    for k in ("design", "targets"):
+        if k not in s:
+            v.err(path, f"a calibration step needs '{k}'")
+    # surrogate --------------------------------------------------------------------------------
+    sur = s.get("surrogate", "quadratic")
+    sp = path + ("surrogate",)
+    sur_opts: dict = {}
+    if isinstance(sur, Mapping):
+        sm = v.mapping(sur, sp, SURROGATE_KEYS, "a surrogate name or {name: NAME, options: {...}}")
+        sur = sm.get("name")
+        sur_opts = sm.get("options") or {}
+        if not isinstance(sur_opts, Mapping):
+            v.fail(sp + ("options",), f"must be a mapping of surrogate arguments; got {_kind(sur_opts)}")
+        sur_opts = {str(k): x for k, x in sur_opts.items()}
+        sp = sp + ("name",)
+    sur = v.string(sur, sp, SURROGATES)
+    for bad in ("factor_names", "factor_ranges", "degree"):
+        if bad in sur_opts:
+            v.fail(path + ("surrogate", "options", bad), f"'{bad}' is set by the campaign from the factors and "
+                                                         f"the surrogate name; remove it")
+    if sur == "gp":
+        sur_opts.setdefault("random_state", 0)
+    step.surrogate, step.surrogate_options = sur, sur_opts
+    k = len(step.factors)
+    step.n_terms = _n_terms(sur, sur_opts, k)
+    # least squares needs a residual degree of freedom; a GP needs two points
+    step.min_fit_runs = 2 if sur == "gp" else step.n_terms + 1
+
+    # design ---------------------------------------------------------------------------------------
+    table = None
+    if "design" in s and not factors_ok and isinstance(s["design"], Mapping):
+        d = s["design"]
+        if d.get("type") in DESIGN_KEYS:
+            _run(v.mapping, d, path + ("design",), DESIGN_KEYS[d["type"]], f"a '{d['type']}' design mapping")
+        else:
+            _run(v.string, d.get("type"), path + ("design", "type"), DESIGN_TYPES)
+    if "design" in s and factors_ok:
+        space = FactorSpace([Factor(key, lo, hi) for key, lo, hi in step.factors])
+        dp = path + ("design",)
+        d = s["design"]
+        if isinstance(d, Mapping) and "type" not in d:
+            v.fail(dp, f"missing required key 'type'; accepted types: {', '.join(DESIGN_TYPES)}")
+        if not isinstance(d, Mapping):
+            v.fail(dp, f"must be a mapping with 'type' ({', '.join(DESIGN_TYPES)}); got {_kind(d)} {_show(d)}")
+        dtype = v.string(d.get("type"), dp + ("type",), DESIGN_TYPES)
+        d = v.mapping(d, dp, DESIGN_KEYS[dtype], f"a '{dtype}' design mapping")
+        try:
+            if dtype == "sweep":
+                if k != 1:
+                    v.fail(dp + ("type",), f"a sweep varies one factor; this step has {k}: "
+                                           f"{', '.join(step.factor_names)} (use ccd, bbd, factorial or lhs)")
+                if ("levels" in d) == ("values" in d):
+                    v.fail(dp, "a sweep needs exactly one of 'levels' (a count) and 'values' (a list)")
+                if "levels" in d:
+                    n = v.integer(d["levels"], dp + ("levels",), 2)
+                    table = level_sweep(space, n_levels=n)
+                else:
+                    vals = d["values"]
+                    if not isinstance(vals, list):
+                        v.fail(dp + ("values",), f"must be a list of numbers; got {_kind(vals)}")
+                    vals = [v.number(x, dp + ("values", i)) for i, x in enumerate(vals)]
+                    table = level_sweep(space, levels=vals)
+            elif dtype == "ccd":
+                alpha = d.get("alpha", "rotatable")
+                if isinstance(alpha, bool) or not isinstance(alpha, (str, numbers.Real)):
+                    v.fail(dp + ("alpha",), f"must be 'rotatable', 'orthogonal', 'face' or a positive number; "
+                                            f"got {_show(alpha)}")
+                center = v.integer(d.get("center", 5), dp + ("center",), 0)
+                kind = d.get("kind", "circumscribed")
+                kind = v.string(kind, dp + ("kind",), ("circumscribed", "inscribed", "faced"))
+                table = central_composite(space, alpha=alpha, n_center=center, kind=kind)
+            elif dtype == "bbd":
+                table = box_behnken(space, n_center=v.integer(d.get("center", 3), dp + ("center",), 0))
+            elif dtype == "factorial":
+                lv = d.get("levels", 2)
+                if isinstance(lv, list):
+                    lv = [v.integer(x, dp + ("levels", i), 2) for i, x in enumerate(lv)]
+                else:
+                    lv = v.integer(lv, dp + ("levels",), 2)
+                table = full_factorial(space, n_levels=lv)
+            elif dtype == "lhs":
+                n = v.integer(d.get("samples"), dp + ("samples",), 2)
+                seed = v.integer(d.get("seed", 0), dp + ("seed",), 0)
+                crit = d.get("criterion")
+                if crit is not None:
+                    crit = v.string(crit, dp + ("criterion",),
+                                    ("center", "maximin", "centermaximin", "correlation"))
+                table = latin_hypercube(space, n_samples=n, seed=seed, criterion=crit)
+            else:
+                table = plackett_burman(space)
+        except ConfigError as exc:
+            v.fail(dp, str(exc))
+        step.design = dict(d)
+        # every design point must be physically possible (axial points leave the ranges)
+        for key in step.factor_names:
+            col = table[key].to_numpy(dtype=float)
+            bad = [float(x) for x in col if physical_problem(key, float(x))]
+            if bad:
+                v.err(dp, f"the design puts {key} at {', '.join(f'{x:.6g}' for x in sorted(set(bad)))}, which is "
+                          f"impossible ({physical_problem(key, bad[0])}); narrow the range of "
+                          f"{key} or use an inscribed or face-centred design")
+        for key in step.factor_names:
+            table[key] = [_round(x) for x in table[key]]
+        step.design_table = table
+        n_rows = len(table)
+        distinct = len({tuple(r) for r in table[step.factor_names].itertuples(index=False)})
+        step.planned_design_runs = n_rows * step.repeats if step.seeded else distinct
+        if step.planned_design_runs < step.min_fit_runs:
+            v.err(dp, f"the design gives {step.planned_design_runs} distinct run(s); a {sur} surrogate in {k} "
+                      f"factor(s) has {step.n_terms} terms and needs at least {step.min_fit_runs} runs; add levels "
+                      f"or points")
+        else:
+            _dry_fit(v, step, table, path + ("surrogate",))
+
+    # min_runs -------------------------------------------------------------------------------------
+    if "min_runs" in s:
+        m = _run(v.integer, s["min_runs"], path + ("min_runs",), 1)
+        if m is not None:
+            hi = max(step.planned_design_runs, step.min_fit_runs)
+            if not step.min_fit_runs <= m <= hi:
+                v.err(path + ("min_runs",), f"{m} is not accepted: the {sur} fit needs at least "
+                                            f"{step.min_fit_runs} runs and the design has {step.planned_design_runs}; "
+                                            f"accepted: {step.min_fit_runs} to {hi}")
+            step.min_runs = m
+    if step.min_runs is None:
+        step.min_runs = step.min_fit_runs
+
+    # targets -----------------------------------------------------------------------------------------
+    if "targets" in s:
+        tp = path + ("targets",)
+        raw_t = s["targets"]
+        if not isinstance(raw_t, list) or not raw_t:
+            v.fail(tp, f"must be a non-empty list of targets {{index: INDEX, measurement: KEY}}; "
+                       f"got {_kind(raw_t)} {_show(raw_t)}")
+        seen = set()
+        for i, t in enumerate(raw_t):
+            tg = _run(_target, v, t, tp + (i,), test, step, meas)
+            if tg is None:
+                continue
+            if tg.index in seen:
+                v.err(tp + (i, "index"), f"index {tg.index!r} has a target already; give one target per index")
+            seen.add(tg.index)
+            step.targets.append(tg)
+
+    # inversion ----------------------------------------------------------------------------------------
+    if "inversion" in s:
+        ip = path + ("inversion",)
+        inv = v.mapping(s["inversion"], ip, INVERSION_KEYS)
+        rule = v.string(inv.get("rule", "closest_to_centre"), ip + ("rule",), RULES)
+        ref = inv.get("reference")
+        if rule == "closest_to_reference":
+            if not isinstance(ref, Mapping):
+                v.fail(ip + ("reference",), f"rule closest_to_reference needs 'reference': a mapping with a value "
+                                            f"for each factor ({', '.join(step.factor_names)})")
+            out = {}
+            for rk, rv in ref.items():
+                key = _run(_parameter_key, v, material, rk, ip + ("reference", str(rk)))
+                num = _run(v.number, rv, ip + ("reference", str(rk)))
+                if key is None or num is None:
+                    continue
+                if key not in step.factor_names:
+                    v.err(ip + ("reference", str(rk)), f"{key} is not a factor of this step; accepted: "
+                                                       f"{', '.join(step.factor_names)}")
+                out[key] = num
+            missing = [f for f in step.factor_names if f not in out]
+            if missing:
+                v.err(ip + ("reference",), f"missing a reference value for {', '.join(missing)}")
+            step.reference = out
+        elif ref is not None:
+            v.err(ip + ("reference",), "'reference' is used only with rule: closest_to_reference")
+        step.rule = rule
+
+
+def _dry_fit(v: _Validator, step: Step, table, path) -> None:
+    """Fit the surrogate once on the design with a made-up response: catches bad arguments."""
+    from surrogates import make_surrogate
+
+    X = table[step.factor_names].to_numpy(dtype=float)
+    Z = table[[f"{n}_coded" for n in step.factor_names]].to_numpy(dtype=float)
+    y = 1.0 + Z.sum(axis=1) + 0.3 * (Z ** 2).sum(axis=1) + 0.01 * np.sin(7.0 * Z).sum(axis=1)
+    try:
+        model = make_surrogate(step.surrogate, factor_names=step.factor_names,
+                               factor_ranges=[(lo, hi) for _, lo, hi in step.factors], **step.surrogate_options)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            model.fit(X, y)
+    except DoeStrawError as exc:
+        v.err(path, f"the surrogate cannot be fitted on this design: {exc}")
+
+
+def _measured_value(v, t: Mapping, path, meas, key_field="measurement"):
+    """(value, source) of a target or compare entry: a measurement reference or a literal."""
+    has_m, has_v = "measurement" in t, "value" in t
+    if has_m == has_v:
+        v.fail(path, "give exactly one of 'measurement' (a key into the measurements) and 'value' (a number)")
+    if has_v:
+        val = t["value"]
+        if isinstance(val, list):
+            return [v.number(x, path + ("value", i)) for i, x in enumerate(val)], "value"
+        return v.number(val, path + ("value",), "a number or a list of numbers"), "value"
+    key = t["measurement"]
+    node, parent, last = _lookup(v, meas, key, path + ("measurement",))
+    return _numbers(v, node, key, path + ("measurement",)), (key, parent, last)
+
+
+def _target(v: _Validator, t, path, test, step: Step, meas) -> Target:
+    t = v.mapping(t, path, TARGET_KEYS, "a target mapping {index: INDEX, measurement: KEY, at: {...}}")
+    idx = v.string(t.get("index"), path + ("index",)) if "index" in t else None
+    if idx is None:
+        raise _Invalid
+    if idx not in test.indices:
+        v.fail(path + ("index",), f"test '{test.name}' has no index {idx!r}; accepted: {', '.join(test.indices)}")
+    val, src = _measured_value(v, t, path, meas)
+    source = "value"
+    if src != "value":
+        key, parent, last = src
+        source = key
+        if "at" in t:
+            at = t["at"]
+            if not isinstance(at, Mapping) or len(at) != 1:
+                v.fail(path + ("at",), f"must name exactly one measurement list to match, such as "
+                                       f"{{release_height_mm: 70}}; got {_show(at)}")
+            (an, av), = at.items()
+            an = str(an)
+            val = _pick_at(v, parent, key, last, val, an, av, path + ("at", an))
+            source = f"{key} at {an}={float(av):g}"
+            opt = step.resolved_options.get(an) if an in step.resolved_options else None
+            if opt is not None and not math.isclose(float(opt), float(av), rel_tol=1e-9):
+                v.err(path + ("at", an), f"the target is the measurement at {an}={float(av):g}, but the step "
+                                         f"runs the test with option {an}={float(opt):g}; make them agree")
+    elif "at" in t:
+        v.err(path + ("at",), "'at' picks an element of a measurement list; it needs 'measurement'")
+    spread = t.get("spread")
+    if isinstance(val, list):
+        values = list(val)
+        val = float(np.mean(values))
+        source += f" (mean of {len(values)})"
+    else:
+        values = None
+    if spread is not None:
+        if spread == "sd":
+            if values is None or len(values) < 2:
+                v.fail(path + ("spread",), "'sd' takes the standard deviation of a measured list; this target "
+                                           "is a single value: give a number")
+            spread = float(np.std(values, ddof=1))
+            if spread <= 0:
+                v.fail(path + ("spread",), "the measured values are all equal (sd 0); give a number")
+        else:
+            spread = v.number(spread, path + ("spread",), "a number > 0 or 'sd'")
+            if spread <= 0:
+                v.fail(path + ("spread",), f"must be a number > 0 or 'sd'; got {spread:g}")
+    return Target(idx, float(val), spread, source)
+
+
+def _verification(v: _Validator, value, path, step: Step, test, material, meas, params) -> Verification:
+    vm = v.mapping(value, path, VERIFICATION_KEYS, "a verification mapping {cases, repeats, compare, alpha}")
+    cases_raw = vm.get("cases", [{}])
+    if not isinstance(cases_raw, list) or not cases_raw:
+        v.fail(path + ("cases",), f"must be a non-empty list of option mappings; got {_kind(cases_raw)}")
+    cases, resolved = [], []
+    ok = True
+    for i, c in enumerate(cases_raw):
+        cp = path + ("cases", i)
+        if c is None:
+            c = {}
+        if not isinstance(c, Mapping):
+            v.err(cp, f"must be a mapping of test options (merged over the step's options); got {_kind(c)}")
+            ok = False
+            continue
+        c = {str(k): x for k, x in c.items()}
+        base = step.options if step.options_ok else {}   # a bad step option is reported at the step only
+        r = _resolve_options(v, test, {**base, **c}, cp)
+        if r is None:
+            ok = False
+            continue
+        cases.append(c)
+        resolved.append(r)
+        if c:
+            _check_scene(v, test, material, params, step.fixed, r, cp)
+    repeats = _run(v.integer, vm.get("repeats", 1), path + ("repeats",), 1) or 1
+    alpha = _run(v.number, vm.get("alpha", 0.05), path + ("alpha",)) or 0.05
+    if not 0.0 < alpha < 1.0:
+        v.err(path + ("alpha",), f"must be in (0, 1); got {alpha:g}")
+    if not ok:
+        raise _Invalid
+    compares = []
+    raw_c = vm.get("compare")
+    if "compare" in vm:
+        if not isinstance(raw_c, list) or not raw_c:
+            v.fail(path + ("compare",), f"must be a non-empty list {{index, measurement, match, tolerance}}; "
+                                        f"got {_kind(raw_c)}")
+        for i, c in enumerate(raw_c):
+            cmp = _run(_compare, v, c, path + ("compare", i), test, resolved, repeats, meas)
+            if cmp is not None:
+                compares.append(cmp)
+    return Verification(cases=cases, options=resolved, repeats=repeats, compare=compares, alpha=alpha)
+
+
+def _compare(v: _Validator, c, path, test, resolved: list[dict], repeats: int, meas) -> Compare:
+    c = v.mapping(c, path, COMPARE_KEYS, "a mapping {index, measurement | value, match, tolerance}")
+    idx = v.string(c.get("index"), path + ("index",)) if "index" in c else None
+    if idx is None:
+        raise _Invalid
+    if idx not in test.indices:
+        v.fail(path + ("index",), f"test '{test.name}' has no index {idx!r}; accepted: {', '.join(test.indices)}")
+    val, src = _measured_value(v, c, path, meas)
+    per_case: list = []
+    source = "value"
+    if "match" in c:
+        if src == "value":
+            v.fail(path + ("match",), "'match' picks elements of a measurement list; it needs 'measurement'")
+        an = v.string(c["match"], path + ("match",))
+        if an not in resolved[0]:
+            v.fail(path + ("match",), f"{an!r} is not an option of test '{test.name}'; accepted: "
+                                      f"{', '.join(sorted(resolved[0]))}")
+        key, parent, last = src
+        source = f"{key} matched by {an}"
+        for r in resolved:
+            per_case.append(_pick_at(v, parent, key, last, val, an, r[an], path + ("match",)))
+    else:
+        if src != "value":
+            source = src[0]
+        per_case = [val] * len(resolved)   # the same number, or the same list of repeat values, for every case
+    n_pairs = 0
+    for i, m in enumerate(per_case):
+        if isinstance(m, list):
+            if len(m) != repeats:
+                v.fail(path, f"the measured {idx} of case {i} is a list of {len(m)} repeat values, so it pairs "
+                             f"with the runs by repeat: set verification repeats to {len(m)} (now {repeats})")
+            n_pairs += len(m)
+        else:
+            n_pairs += 1
+    if n_pairs < 2:
+        v.fail(path, f"the comparison of {idx} has {n_pairs} pair of simulated and measured values; a paired "
+                     f"test needs at least 2: add cases, or compare with a list of repeat values")
+    tol = c.get("tolerance")
+    if tol is not None:
+        tol = v.number(tol, path + ("tolerance",), "a number > 0 (in the units of the index)")
+        if tol <= 0:
+            v.fail(path + ("tolerance",), f"must be > 0 (in the units of the index); got {tol:g}")
+    return Compare(index=idx, measured=per_case, source=source, tolerance=tol)

@@ -1,0 +1,440 @@
+"""Per-step analysis and the chain of steps: design -> runs -> fit -> inversion -> verification.
+
+:func:`run_campaign` runs the steps of a validated :class:`~doe_straw.campaign.config.Campaign`
+in order.  For each step:
+
+1. the parameter table: the campaign's ``parameters`` (default: the physical estimates of
+   :func:`doe_straw.materials.default_parameters`), then the step's ``fixed`` values, literal
+   or taken from an earlier step's calibrated value (``{from: STEP}``);
+2. calibration steps: one run per design point and repeat (the step's ``repeats``; for a
+   test that takes a ``seed`` option, replicated points and repeats get distinct seeds, so
+   the centre points of a CCD are real replicates); a surrogate per target index fitted to
+   the completed runs; :func:`doe_straw.inversion.invert` for the factor values that hit the
+   targets (a level set when there are fewer targets than factors, with the rule that picked
+   the reported point);
+3. verification: the cases, each ``repeats`` times, with the calibrated parameters;
+   :func:`doe_straw.stats.verify` (paired t-test, relative error, equivalence test) per
+   compared index;
+4. the step result (a JSON dict, layout in ``docs/campaigns.md``) goes to the store.
+
+Failure policy: a failed run is recorded with its error and never retried automatically
+(``retry_failed=True`` retries).  A calibration step goes on when at least ``min_runs``
+design runs gave a finite value of every target index; otherwise it fails, and so does a
+step whose inversion finds the target out of reach; the campaign stops at a failed step.
+Failed verification runs are left out of the comparison (a warning in the step result).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ..errors import BackendError, ConfigError, DoeStrawError
+from .config import Campaign, FromStep, Step, material_to_dict
+from .runner import RunSpec, load_plugins, make_backend, make_executor, new_owner, run_batch
+from .store import STATES, Store
+
+__all__ = ["run_campaign", "campaign_status", "StepFailed", "plan_design", "plan_verification"]
+
+
+class StepFailed(DoeStrawError, RuntimeError):
+    """A step could not produce its result (too many failed runs, target out of reach)."""
+
+
+def _round10(v: float) -> float:
+    return float(f"{float(v):.10g}")
+
+
+@dataclass
+class PlannedRun:
+    point: int           # design: the design table's run number; verification: the case number (1-based)
+    repeat: int
+    spec: RunSpec
+    key: str
+    values: dict         # factor values (design) or case options (verification)
+
+
+# --- planning ---------------------------------------------------------------------------------------
+def _spec(campaign: Campaign, step: Step, options: dict, params: dict, backend: dict) -> RunSpec:
+    return RunSpec(test=step.test, options=options, parameters=params, material=material_to_dict(campaign.material),
+                   backend=backend["name"], backend_version=backend["version"], backend_options=backend["options"],
+                   plugins=tuple(backend.get("plugins", ())))
+
+
+def plan_design(campaign: Campaign, step: Step, base: dict, backend: dict) -> list[PlannedRun]:
+    """One run per design row and repeat; seeds per replicate for tests that take a seed."""
+    out = []
+    seen: dict[tuple, int] = {}
+    table = step.design_table
+    names = step.factor_names
+    seed0 = int(step.resolved_options.get("seed", 0)) if step.seeded else None
+    for row in table.to_dict(orient="records"):
+        values = {n: float(row[n]) for n in names}
+        tup = tuple(values[n] for n in names)
+        occurrence = seen.get(tup, 0)
+        seen[tup] = occurrence + 1
+        for r in range(step.repeats):
+            opts = dict(step.resolved_options)
+            if seed0 is not None:
+                opts["seed"] = seed0 + occurrence * step.repeats + r
+            spec = _spec(campaign, step, opts, {**base, **values}, backend)
+            out.append(PlannedRun(int(row["run"]), r, spec, spec.key(), values))
+    return out
+
+
+def plan_verification(campaign: Campaign, step: Step, params: dict, backend: dict) -> list[PlannedRun]:
+    out = []
+    ver = step.verification
+    for c, opts0 in enumerate(ver.options):
+        for r in range(ver.repeats):
+            opts = dict(opts0)
+            if step.seeded:
+                opts["seed"] = int(opts0.get("seed", 0)) + r
+            spec = _spec(campaign, step, opts, dict(params), backend)
+            out.append(PlannedRun(c + 1, r, spec, spec.key(), dict(ver.cases[c])))
+    return out
+
+
+# --- analysis -----------------------------------------------------------------------------------------
+def _finite(x) -> bool:
+    return x is not None and isinstance(x, (int, float)) and math.isfinite(float(x))
+
+
+def _failed_list(plan: list[PlannedRun], runs: dict, phase: str) -> list[dict]:
+    out, seen = [], set()
+    for p in plan:
+        r = runs[p.key]
+        if r["state"] == "failed" and p.key not in seen:
+            seen.add(p.key)
+            out.append({"phase": phase, "point": p.point, "repeat": p.repeat, "run_key": p.key,
+                        "values": p.values, "error_type": r["error_type"], "message": r["error_message"]})
+    return out
+
+
+def _design_rows(step: Step, plan: list[PlannedRun], runs: dict) -> list[dict]:
+    table = step.design_table.set_index("run")
+    rows = []
+    for p in plan:
+        r = runs[p.key]
+        coded = {f"{n}_coded": float(table.loc[p.point, f"{n}_coded"]) for n in step.factor_names}
+        rows.append({"point": p.point, "repeat": p.repeat, "seed": p.spec.seed, **p.values, **coded,
+                     "run_key": p.key, "state": r["state"], "indices": r["indices"],
+                     "error": None if r["state"] != "failed" else f"{r['error_type']}: {r['error_message']}"})
+    return rows
+
+
+def analyse_design(step: Step, plan: list[PlannedRun], runs: dict) -> dict:
+    """Fit a surrogate per target index and invert to the targets.
+
+    Returns ``{"fit": {index: surrogate.to_dict()}, "fit_runs": {index: n}, "inversion":
+    InversionResult.to_dict(), "calibrated": {key: value}}``.
+
+    Raises
+    ------
+    StepFailed
+        Fewer than ``step.min_runs`` usable runs for a target index, or an inversion error.
+    """
+    from surrogates import make_surrogate
+
+    from ..factors import Factor, FactorSpace
+    from ..inversion import invert
+
+    names = step.factor_names
+    # one row per distinct run (identical runs of a deterministic test count once)
+    distinct: dict[str, PlannedRun] = {}
+    for p in plan:
+        distinct.setdefault(p.key, p)
+    failed = _failed_list(plan, runs, "design")
+    models, fits, n_used = {}, {}, {}
+    for tg in step.targets:
+        X, y = [], []
+        for k, p in distinct.items():
+            r = runs[k]
+            if r["state"] == "complete" and _finite((r["indices"] or {}).get(tg.index)):
+                X.append([p.values[n] for n in names])
+                y.append(float(r["indices"][tg.index]))
+        n_used[tg.index] = len(y)
+        if len(y) < step.min_runs:
+            lost = len(distinct) - len(y)
+            detail = "; ".join(f"point {f['point']}: {f['error_type']}: {f['message']}" for f in failed[:5])
+            raise StepFailed(
+                f"step {step.name!r}: only {len(y)} of {len(distinct)} design runs gave a finite {tg.index} "
+                f"({lost} failed or gave no value); the {step.surrogate} fit needs at least {step.min_runs} "
+                f"(min_runs)." + (f" Failed runs: {detail}." if detail else "")
+                + " Fix the cause and run again with --retry-failed.")
+        model = make_surrogate(step.surrogate, factor_names=names,
+                               factor_ranges=[(lo, hi) for _, lo, hi in step.factors], **step.surrogate_options)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            model.fit(np.array(X, dtype=float), np.array(y, dtype=float))
+        models[tg.index] = model
+        fits[tg.index] = model.to_dict()
+    space = FactorSpace([Factor(k, lo, hi) for k, lo, hi in step.factors])
+    spread = {t.index: t.spread for t in step.targets if t.spread is not None} or None
+    try:
+        inv = invert(models, space, {t.index: t.value for t in step.targets}, spread=spread, rule=step.rule,
+                     reference=step.reference)
+    except DoeStrawError as exc:
+        raise StepFailed(f"step {step.name!r}: the inversion failed: {exc}") from None
+    calibrated = {k: _round10(v) for k, v in inv.solution.items()}
+    return {"fit": fits, "fit_runs": n_used, "inversion": inv.to_dict(), "calibrated": calibrated}
+
+
+def analyse_verification(step: Step, plan: list[PlannedRun], runs: dict) -> dict:
+    """Pairs of simulated and measured values per compared index, and their statistics."""
+    from ..stats import verify
+
+    ver = step.verification
+    by_case: dict[int, list[PlannedRun]] = {}
+    for p in plan:
+        by_case.setdefault(p.point, []).append(p)
+    cases = []
+    for c in sorted(by_case):
+        ps = sorted(by_case[c], key=lambda p: p.repeat)
+        cases.append({"case": c, "options": ver.cases[c - 1],
+                      "runs": [{"repeat": p.repeat, "seed": p.spec.seed, "run_key": p.key,
+                                "state": runs[p.key]["state"], "indices": runs[p.key]["indices"]} for p in ps]})
+    compare = {}
+    warnings_out = []
+    for cmp in ver.compare:
+        pairs = []
+        for c, case in enumerate(cases):
+            sims = [(r["indices"] or {}).get(cmp.index) if r["state"] == "complete" else None for r in case["runs"]]
+            measured = cmp.measured[c]
+            if isinstance(measured, list):
+                for r, (s, m) in enumerate(zip(sims, measured)):
+                    if _finite(s):
+                        pairs.append({"case": case["case"], "repeat": r, "simulated": float(s), "measured": float(m)})
+            else:
+                good = [float(s) for s in sims if _finite(s)]
+                if good:
+                    pairs.append({"case": case["case"], "repeat": None, "simulated": float(np.mean(good)),
+                                  "measured": float(measured), "n_repeats": len(good)})
+        for p in pairs:
+            p["relative_error_percent"] = (abs(p["simulated"] - p["measured"]) / abs(p["measured"]) * 100.0
+                                           if p["measured"] else None)
+        entry: dict[str, Any] = {"source": cmp.source, "tolerance": cmp.tolerance, "pairs": pairs, "stats": None}
+        if len(pairs) >= 2:
+            try:
+                entry["stats"] = verify([p["simulated"] for p in pairs], [p["measured"] for p in pairs],
+                                        tolerance=cmp.tolerance, alpha=ver.alpha)
+            except DoeStrawError as exc:
+                entry["error"] = str(exc)
+        else:
+            entry["error"] = f"only {len(pairs)} pair(s) of simulated and measured {cmp.index}; the test needs 2"
+            warnings_out.append(f"verification of {cmp.index}: {entry['error']}")
+        compare[cmp.index] = entry
+    failed = _failed_list(plan, runs, "verification")
+    if failed:
+        warnings_out.append(f"{len(failed)} verification run(s) failed and were left out of the comparison")
+    return {"repeats": ver.repeats, "alpha": ver.alpha, "cases": cases, "compare": compare,
+            "failed_runs": failed, "warnings": warnings_out}
+
+
+# --- the campaign ------------------------------------------------------------------------------------
+def _say(log, text: str) -> None:
+    if log is not None:
+        log(text)
+
+
+def _backend_info(campaign: Campaign, backend: str | None) -> dict:
+    name = backend or campaign.backend
+    options = dict(campaign.backend_options) if name == campaign.backend else {}
+    plugins = load_plugins()
+    b = make_backend(name, options)
+    if hasattr(b, "available") and not b.available():
+        raise BackendError(f"backend {name!r} is not available here.")
+    return {"name": name, "options": options, "version": str(b.version()), "plugins": plugins}
+
+
+def _step_parameters(campaign: Campaign, step: Step, calibrated: dict[str, dict]) -> tuple[dict, dict]:
+    base = dict(campaign.base_parameters)
+    fixed_out = {}
+    for k, x in step.fixed.items():
+        if isinstance(x, FromStep):
+            val = calibrated[x.step][k]
+            fixed_out[k] = {"value": val, "from": x.step}
+        else:
+            val = x
+            fixed_out[k] = {"value": val, "from": None}
+        base[k] = val
+    return base, fixed_out
+
+
+def run_campaign(campaign: Campaign, *, store_path: str | Path | None = None, backend: str | None = None,
+                 workers: int | None = None, scheduler: str | None = None, retry_failed: bool = False,
+                 progress: bool | None = None, log: Callable[[str], None] | None = None) -> dict:
+    """Run (or resume) every step of ``campaign``; returns the status dict.
+
+    Parameters
+    ----------
+    store_path, backend, workers, scheduler
+        Override the campaign file's ``execution.store``, ``backend.name``,
+        ``execution.workers`` and ``execution.scheduler``.  A backend given here that differs
+        from the file's takes no options.
+    retry_failed : bool
+        Run failed runs again instead of reporting them.
+    progress : bool or None
+        Progress bars on stderr (None: only when stderr is a terminal).
+    log : callable, optional
+        Receives one line of text per event (``print`` in the CLI).
+    """
+    info = _backend_info(campaign, backend)
+    workers = campaign.workers if workers is None else int(workers)
+    if workers < 1:
+        raise ConfigError(f"--workers must be an integer >= 1; got {workers}.")
+    scheduler = scheduler if scheduler is not None else campaign.scheduler
+    path = Path(store_path) if store_path is not None else campaign.store_path
+    store = Store(path)
+    executor = None
+    try:
+        store.register_campaign(campaign.name, str(campaign.path) if campaign.path else None, campaign.raw)
+        executor = make_executor(workers, scheduler)
+        owner = new_owner()
+        _say(log, f"campaign {campaign.name}: {len(campaign.steps)} steps on backend {info['name']} "
+                  f"({info['version']}), {executor.describe()}; store {path}")
+        calibrated: dict[str, dict] = {}
+        for step in campaign.steps:
+            ok = _run_step(campaign, step, store, executor, owner, info, calibrated, retry_failed, progress, log)
+            if not ok:
+                later = [s.name for s in campaign.steps if s.position > step.position]
+                if later:
+                    _say(log, f"campaign stopped at step {step.name}; not run: {', '.join(later)}")
+                break
+        return campaign_status(campaign, store=store)
+    finally:
+        if executor is not None:
+            executor.close()
+        store.close()
+
+
+def _run_step(campaign, step: Step, store: Store, executor, owner, info, calibrated, retry_failed, progress,
+              log) -> bool:
+    base, fixed_out = _step_parameters(campaign, step, calibrated)
+    result: dict[str, Any] = {
+        "step": step.name, "test": step.test, "kind": "calibration" if step.calibrates else "verification",
+        "options": step.resolved_options, "fixed": fixed_out, "repeats": step.repeats,
+        "factors": {k: [lo, hi] for k, lo, hi in step.factors}, "warnings": [], "failed_runs": [],
+        "backend": {"name": info["name"], "version": info["version"]},
+    }
+    store.set_step(campaign.name, step.name, step.position, "running", step.config_hash, None)
+    solution: dict = {}
+    try:
+        if step.calibrates:
+            plan = plan_design(campaign, step, base, info)
+            store.add_runs((p.key, p.spec.identity()) for p in plan)
+            store.link_runs(campaign.name, step.name, "design", [(p.point, p.repeat, p.key) for p in plan])
+            if step.verification is None:
+                store.unlink_phase(campaign.name, step.name, "verification")
+            runs = run_batch(store, [p.spec for p in plan], executor, owner=owner, retry_failed=retry_failed,
+                             desc=f"[{step.position + 1}/{len(campaign.steps)}] {step.name} design",
+                             progress=progress)
+            result.update(design={"type": step.design.get("type"), "arguments": step.design,
+                                  "n_points": len(step.design_table), "n_distinct_runs": len({p.key for p in plan}),
+                                  "rows": _design_rows(step, plan, runs)},
+                          surrogate={"name": step.surrogate, "options": step.surrogate_options},
+                          targets=[t.to_dict() for t in step.targets], min_runs=step.min_runs)
+            result["failed_runs"] += _failed_list(plan, runs, "design")
+            if result["failed_runs"]:
+                result["warnings"].append(f"{len(result['failed_runs'])} design run(s) failed")
+            analysis = analyse_design(step, plan, runs)
+            result.update(analysis)
+            solution = analysis["calibrated"]
+            calibrated[step.name] = solution
+            inv = analysis["inversion"]
+            shown = ", ".join(f"{k} = {v:.6g}" for k, v in solution.items())
+            _say(log, f"step {step.name}: {shown} ({inv['explanation']})")
+        params = {**base, **solution}
+        result["parameters"] = params
+        result["calibrated"] = solution
+        if step.verification is not None:
+            vplan = plan_verification(campaign, step, params, info)
+            store.add_runs((p.key, p.spec.identity()) for p in vplan)
+            store.link_runs(campaign.name, step.name, "verification", [(p.point, p.repeat, p.key) for p in vplan])
+            vruns = run_batch(store, [p.spec for p in vplan], executor, owner=owner, retry_failed=retry_failed,
+                              desc=f"[{step.position + 1}/{len(campaign.steps)}] {step.name} verification",
+                              progress=progress)
+            ver = analyse_verification(step, vplan, vruns)
+            result["verification"] = ver
+            result["failed_runs"] += ver["failed_runs"]
+            result["warnings"] += ver["warnings"]
+            for idx, entry in ver["compare"].items():
+                st = entry.get("stats")
+                if st:
+                    eq = "" if "equivalent" not in st else (
+                        f", equivalent within {st['tolerance']:g}: {'yes' if st['equivalent'] else 'no'}"
+                        f" (TOST p = {st['tost_p']:.3g})")
+                    _say(log, f"step {step.name}: verification of {idx}: n = {st['n']}, mean difference "
+                              f"{st['mean_difference']:.4g}, relative error {st['relative_error_percent']:.3g} %, "
+                              f"paired t-test p = {st['p']:.3g}{eq}")
+        for f in result["failed_runs"]:
+            _say(log, f"step {step.name}: {f['phase']} point {f['point']} failed: {f['error_type']}: {f['message']}")
+    except StepFailed as exc:
+        result["error"] = str(exc)
+        store.set_step(campaign.name, step.name, step.position, "failed", step.config_hash, result, str(exc))
+        _say(log, f"step {step.name} FAILED: {exc}")
+        return False
+    store.set_step(campaign.name, step.name, step.position, "complete", step.config_hash, result)
+    return True
+
+
+# --- status -------------------------------------------------------------------------------------------
+def campaign_status(campaign: Campaign, *, store_path: str | Path | None = None, store: Store | None = None) -> dict:
+    """Steps and runs by state, and the calibrated parameters, from the store.
+
+    Returns
+    -------
+    dict with keys ``campaign``, ``store``, ``steps`` (name -> {``state``, ``runs_done``,
+    ``runs_total``, ``runs_by_state``, ``config_changed``, ``result``}), ``parameters``
+    (calibrated values, ``<pair>.<name>`` -> float) and ``parameter_steps`` (key -> step).
+    """
+    path = Path(store_path) if store_path is not None else (store.path if store is not None else campaign.store_path)
+    own = store is None
+    if store is None:
+        if not path.exists():
+            store = None
+        else:
+            store = Store(path)
+    try:
+        stored = store.get_steps(campaign.name) if store is not None else {}
+        steps_out: dict[str, dict] = {}
+        params: dict[str, float] = {}
+        sources: dict[str, str] = {}
+        for step in campaign.steps:
+            s = stored.get(step.name)
+            links = store.step_links(campaign.name, step.name) if store is not None else []
+            by_state = {k: 0 for k in STATES}
+            seen = {}
+            phases = set()
+            for ln in links:
+                seen[ln["run_key"]] = ln["state"]
+                phases.add(ln["phase"])
+            for st in seen.values():
+                by_state[st] += 1
+            total = len(seen)
+            if "design" not in phases and step.calibrates:
+                total += step.planned_design_runs
+                by_state["waiting"] += step.planned_design_runs
+            if "verification" not in phases and step.verification is not None:
+                total += step.planned_verification_runs
+                by_state["waiting"] += step.planned_verification_runs
+            state = s["state"] if s else "waiting"
+            result = s["result"] if s else None
+            steps_out[step.name] = {
+                "state": state, "runs_done": by_state["complete"], "runs_total": total, "runs_by_state": by_state,
+                "config_changed": bool(s) and s["config_hash"] != step.config_hash, "result": result,
+            }
+            if state == "complete" and result:
+                for k, v in (result.get("calibrated") or {}).items():
+                    params[k] = v
+                    sources[k] = step.name
+        return {"campaign": campaign.name, "store": str(path), "steps": steps_out, "parameters": params,
+                "parameter_steps": sources}
+    finally:
+        if own and store is not None:
+            store.close()

@@ -1,0 +1,119 @@
+"""``doe-straw run CAMPAIGN.yaml`` (run or resume a campaign) and ``doe-straw status CAMPAIGN.yaml``.
+
+``run`` validates the whole file first (every problem is printed, one per line, and nothing
+is simulated), then runs the steps in order, each design point an independent job.  Killing
+it and running the same command again resumes: completed runs are never repeated.  Exit
+code 0 when every step completed (failed runs that a step could do without are printed as
+warnings), 1 when the file does not validate or a step failed.
+
+``status --json`` prints::
+
+    {"campaign": NAME, "store": PATH,
+     "steps": {STEP: {"state": "waiting|running|complete|failed", "runs_done": N, "runs_total": N,
+                      "runs_by_state": {...}, "config_changed": false, "result": {...} | null}},
+     "parameters": {"straw-steel.restitution": 0.362, ...},     # calibrated values
+     "parameter_steps": {"straw-steel.restitution": "e_s", ...}}
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+PROG = "doe-straw"
+
+
+def _load(path):
+    from ..campaign import CampaignConfigError, load_campaign
+
+    try:
+        return load_campaign(path)
+    except CampaignConfigError as exc:
+        for p in exc.problems:
+            print(f"{PROG}: error: {p.render()}", file=sys.stderr)
+        if len(exc.problems) > 1:
+            print(f"{PROG}: error: {len(exc.problems)} problems in {path}; nothing was run", file=sys.stderr)
+        return None
+
+
+def cmd_run(args) -> int:
+    """``doe-straw run``."""
+    from ..campaign import run_campaign
+
+    campaign = _load(args.campaign)
+    if campaign is None:
+        return 1
+    if args.check:
+        n = sum(s.planned_design_runs + s.planned_verification_runs for s in campaign.steps)
+        print(f"{args.campaign}: valid; {len(campaign.steps)} steps, about {n} distinct runs")
+        for s in campaign.steps:
+            what = (f"{len(s.factors)} factor(s) {', '.join(s.factor_names)}, {s.design['type']} design, "
+                    f"{s.planned_design_runs} runs" if s.calibrates else "verification only")
+            ver = f", {s.planned_verification_runs} verification runs" if s.verification else ""
+            print(f"  {s.name}: {s.test}: {what}{ver}")
+        return 0
+    progress = None if not args.no_progress else False
+    status = run_campaign(campaign, store_path=args.store, backend=args.backend, workers=args.workers,
+                          scheduler=args.scheduler, retry_failed=args.retry_failed, progress=progress,
+                          log=lambda line: print(line, flush=True))
+    failed = [n for n, s in status["steps"].items() if s["state"] == "failed"]
+    if status["parameters"]:
+        print("calibrated parameters:")
+        for k, v in status["parameters"].items():
+            print(f"  {k:32s} {v:.6g}   ({status['parameter_steps'][k]})")
+    if failed:
+        print(f"{PROG}: error: step(s) {', '.join(failed)} failed; see above, fix and run again", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_status(args) -> int:
+    """``doe-straw status``."""
+    from ..campaign import campaign_status
+
+    campaign = _load(args.campaign)
+    if campaign is None:
+        return 1
+    status = campaign_status(campaign, store_path=args.store)
+    if args.json:
+        print(json.dumps(status, indent=2, allow_nan=False))
+        return 0
+    print(f"campaign {status['campaign']} (store {status['store']})")
+    for name, s in status["steps"].items():
+        by = ", ".join(f"{n} {k}" for k, n in s["runs_by_state"].items() if n)
+        note = "  [campaign file changed since]" if s["config_changed"] else ""
+        print(f"  {name:16s} {s['state']:9s} {s['runs_done']}/{s['runs_total']} runs done ({by or 'none'}){note}")
+        res = s["result"] or {}
+        if res.get("error"):
+            print(f"      error: {res['error']}")
+        for f in res.get("failed_runs", []):
+            print(f"      failed {f['phase']} point {f['point']}: {f['error_type']}: {f['message']}")
+    if status["parameters"]:
+        print("calibrated parameters:")
+        for k, v in status["parameters"].items():
+            print(f"  {k:32s} {v:.6g}   ({status['parameter_steps'][k]})")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``run`` and ``status`` to the ``doe-straw`` parser."""
+    p = subparsers.add_parser(
+        "run", help="run or resume a calibration campaign",
+        description="Validate a campaign file, then run its steps in order; each design point is an "
+                    "independent job. Results go to a SQLite store; running the same command again resumes.")
+    p.add_argument("campaign", metavar="CAMPAIGN.yaml")
+    p.add_argument("--backend", help="backend name, overriding the file's (its options are then dropped)")
+    p.add_argument("--workers", type=int, help="local worker processes (default: the file's, else 1 = in this process)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask distributed cluster, e.g. tcp://host:8786")
+    p.add_argument("--store", metavar="PATH", help="SQLite store (default: <campaign>.sqlite beside the file)")
+    p.add_argument("--retry-failed", action="store_true", help="run failed runs again")
+    p.add_argument("--check", action="store_true", help="validate the file and print the plan; run nothing")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_run)
+
+    q = subparsers.add_parser("status", help="steps and runs of a campaign by state, calibrated parameters",
+                              description="Show a campaign's steps, its runs by state and the calibrated parameters.")
+    q.add_argument("campaign", metavar="CAMPAIGN.yaml")
+    q.add_argument("--store", metavar="PATH", help="SQLite store (default: <campaign>.sqlite beside the file)")
+    q.add_argument("--json", action="store_true", help="print JSON")
+    q.set_defaults(func=cmd_status)

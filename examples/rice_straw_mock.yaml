@@ -1,0 +1,141 @@
+# The rice-straw calibration chain of BRIEF §4 on the MOCK backend: closed-form stand-ins
+# for the DEM runs, so the whole chain runs in seconds.  Use it to try the workflow, the
+# store and the resume; the calibrated values are those of the mock's formulas, not of DEM.
+#
+#   doe-straw run examples/rice_straw_mock.yaml        # store: examples/rice_straw_mock.sqlite
+#   doe-straw status examples/rice_straw_mock.yaml --json
+#
+# Same steps as rice_straw.yaml; the straw-steel collision uses the plate-drop variant
+# (the mock's pipe twin integrates a pendulum and is slower), the lifting cylinder 200 straws.
+
+name: rice-straw-mock
+description: BRIEF §4 chain on the mock backend (seconds)
+# material and measurements: the packaged rice-straw file (doe_straw/data/rice_straw_measurements.yaml);
+# give `measurements: {file: my_measurements.yaml}` (relative to this file) for your own.
+backend: mock
+execution: {workers: 1}
+
+steps:
+  # 1. straw-steel restitution e_s: 5-level sweep at H_a = 70 mm, quadratic fit of the
+  #    rebound height, solve for h_a = 9.17 mm; verify at 40/70/100 mm, 3 repeats.
+  - name: e_s
+    test: drop
+    options: {release_height_mm: 70}
+    factors:
+      straw-steel.restitution: {range_from: straw_steel_collision.restitution_range_seen}
+    design: {type: sweep, levels: 5}
+    surrogate: quadratic
+    targets:
+      - index: rebound_height_mm
+        measurement: straw_steel_collision.rebound_height_mm
+        at: {release_height_mm: 70}
+    verification:
+      cases: [{release_height_mm: 40}, {release_height_mm: 70}, {release_height_mm: 100}]
+      repeats: 3
+      compare:
+        - {index: rebound_height_mm, measurement: straw_steel_collision.rebound_height_mm,
+           match: release_height_mm, tolerance: 1.0}
+
+  # 2. straw-steel static friction mu_1: 5 levels over 0.15-0.55, tilt angle at sliding.
+  - name: mu_1
+    test: inclined-plate
+    options: {record_interval_ms: 5}
+    factors:
+      straw-steel.static_friction: [0.15, 0.55]
+    design: {type: sweep, levels: 5}
+    surrogate: quadratic
+    targets:
+      - {index: sliding_angle_deg, measurement: inclined_plate.sliding_angle_deg, spread: sd}
+    fixed:
+      straw-steel.restitution: {from: e_s}
+    verification:
+      repeats: 3
+      compare:
+        - {index: sliding_angle_deg, measurement: inclined_plate.sliding_angle_deg, tolerance: 1.5}
+
+  # 3. straw-steel rolling friction mu'_1: 8 levels over 0.15-0.325, rolling distance.
+  - name: mu_r1
+    test: slope
+    options: {start_distance_mm: 100, incline_deg: 30}
+    factors:
+      straw-steel.rolling_friction: [0.15, 0.325]
+    design: {type: sweep, levels: 8}
+    surrogate: quadratic
+    targets:
+      - {index: rolling_distance_mm, measurement: slope.rolling_distance_mm}
+    fixed:
+      straw-steel.restitution: {from: e_s}
+      straw-steel.static_friction: {from: mu_1}
+    verification:
+      repeats: 3
+      compare:
+        - {index: rolling_distance_mm, measurement: slope.rolling_distance_mm, tolerance: 10.0}
+
+  # 4. straw-straw restitution e_r: 10 levels over 0.18-1.0, striker and struck heights
+  #    fitted separately and inverted jointly (least squares); verify at 40/70/100 mm.
+  - name: e_r
+    test: pair-collision
+    options: {release_height_mm: 70}
+    factors:
+      straw-straw.restitution: [0.18, 1.0]
+    design: {type: sweep, levels: 10}
+    surrogate: quadratic
+    targets:
+      - {index: striker_height_mm, measurement: straw_straw_collision.striker_height_mm,
+         at: {release_height_mm: 70}}
+      - {index: struck_height_mm, measurement: straw_straw_collision.struck_height_mm,
+         at: {release_height_mm: 70}}
+    verification:
+      cases: [{release_height_mm: 40}, {release_height_mm: 70}, {release_height_mm: 100}]
+      repeats: 3
+      compare:
+        - {index: striker_height_mm, measurement: straw_straw_collision.striker_height_mm,
+           match: release_height_mm, tolerance: 2.0}
+        - {index: struck_height_mm, measurement: straw_straw_collision.struck_height_mm,
+           match: release_height_mm, tolerance: 2.0}
+
+  # 5. straw-straw friction mu_2 and rolling friction mu'_2 together: rotatable CCD
+  #    (alpha 1.414, 5 centre points, 13 runs), full quadratic with ANOVA, target the mean
+  #    angle of repose.  One target, two factors: the solution is a curve; the reported
+  #    point is the one closest to the design centre.  Verification: 3 seeded repeats.
+  - name: mu_2
+    test: lifting-cylinder
+    options: {n_straws: 200}
+    factors:
+      straw-straw.static_friction: {range_from: lifting_cylinder.prior_range_static_friction}
+      straw-straw.rolling_friction: {range_from: lifting_cylinder.prior_range_rolling_friction}
+    design: {type: ccd, alpha: 1.414, center: 5}
+    surrogate: quadratic
+    targets:
+      - {index: angle_of_repose_deg, measurement: lifting_cylinder.angle_of_repose_deg}
+    inversion: {rule: closest_to_centre}
+    fixed:
+      straw-steel.restitution: {from: e_s}
+      straw-steel.static_friction: {from: mu_1}
+      straw-steel.rolling_friction: {from: mu_r1}
+      straw-straw.restitution: {from: e_r}
+    verification:
+      repeats: 3
+      compare:
+        - {index: angle_of_repose_deg, measurement: lifting_cylinder.angle_of_repose_deg, tolerance: 1.5}
+
+  # 6. validation with the side-plate test for straw of 10-100 mm.
+  - name: side_plate
+    test: side-plate
+    fixed:
+      straw-steel.restitution: {from: e_s}
+      straw-steel.static_friction: {from: mu_1}
+      straw-steel.rolling_friction: {from: mu_r1}
+      straw-straw.restitution: {from: e_r}
+      straw-straw.static_friction: {from: mu_2}
+      straw-straw.rolling_friction: {from: mu_2}
+    verification:
+      cases:
+        - {straw_length_mm: 10}
+        - {straw_length_mm: 30}
+        - {straw_length_mm: 50}
+        - {straw_length_mm: 70}
+        - {straw_length_mm: 100}
+      compare:
+        - {index: angle_of_repose_deg, measurement: side_plate_lifting.angle_of_repose_deg,
+           match: straw_length_mm, tolerance: 3.0}
