@@ -117,6 +117,7 @@ class VirtualTest:
         Option("seed", 0, "repeat seed: 0 runs the nominal poses; n > 0 turns each explicitly placed body "
                "by a random small rotation (and seeds random fills)", 0, 2**31 - 1),
         Option("pose_jitter_deg", 2.0, "largest rotation applied to placed bodies when seed > 0, deg", 0.0, 45.0),
+        Option("rayleigh_fraction", 0.2, "time step as a fraction of the Rayleigh time", 0.001, 1.0),
     )
 
     def all_options(self) -> tuple[Option, ...]:
@@ -158,6 +159,7 @@ class VirtualTest:
         opts = self.resolve_options(options)
         ps = self.resolve_parameters(material, params)
         sc = self.build(material, ps, opts)
+        sc.rayleigh_fraction = float(opts["rayleigh_fraction"])
         if opts.get("seed", 0) and opts.get("pose_jitter_deg", 0.0) > 0 and sc.bodies:
             sc.bodies = jitter_bodies(sc.bodies, int(opts["seed"]), float(opts["pose_jitter_deg"]),
                                       self.jitter_axis)
