@@ -16,7 +16,7 @@ execution: {workers: 2}
 steps:
   # 1. straw-steel restitution e_s: 5-level sweep at H_a = 70 mm in the quarter-pipe twin of
   #    the pendulum, quadratic fit of the rebound height, solve for h_a = 9.17 mm; verify at
-  #    40/70/100 mm, 3 repeats (identical deterministic runs: stored and run once each).
+  #    40/70/100 mm, 3 repeats (repeats differ by the seed: a small random turn of the straw).
   - name: e_s
     test: pipe-collision
     options: {release_height_mm: 70}

@@ -86,7 +86,7 @@ def test_good_file_resolves(tmp_path):
     assert e_s.factors == [("straw-steel.restitution", 0.335, 0.392)]        # from the measurements
     assert e_s.targets[0].value == 9.17 and "release_height_mm=70" in e_s.targets[0].source
     assert e_s.verification.compare[0].measured == [5.33, 9.17, 12.96]
-    assert e_s.planned_design_runs == 5 and e_s.planned_verification_runs == 3   # deterministic repeats
+    assert e_s.planned_design_runs == 5 and e_s.planned_verification_runs == 9   # 3 heights x 3 seeded repeats
     assert len(mu_2.design_table) == 13 and mu_2.seeded and mu_2.planned_design_runs == 13
     assert mu_2.targets[0].value == pytest.approx((34.17 + 33.35 + 32.92) / 3)
     assert mu_2.fixed == {"straw-steel.restitution": FromStep("e_s"), "straw-steel.static_friction": 0.37}

@@ -160,7 +160,7 @@ def test_mock_campaign_end_to_end(tmp_path, capsys):
         assert st["state"] == "complete", name
         assert st["runs_done"] == st["runs_total"] > 0
     # e_s: 5 levels + 3 heights (3 repeats of a deterministic test are one stored run each)
-    assert steps["e_s"]["runs_total"] == 5 + 3
+    assert steps["e_s"]["runs_total"] == 5 + 9   # 3 heights x 3 seeded repeats
     # CCD: 13 seeded runs (5 real centre replicates) + 3 seeded verification repeats
     assert steps["mu_2"]["runs_total"] == 13 + 3
     mu2 = steps["mu_2"]["result"]
@@ -202,8 +202,8 @@ def test_status_before_any_run(tmp_path):
 
     st = campaign_status(campaign, store_path=tmp_path / "none.sqlite")
     assert st["parameters"] == {}
-    assert st["steps"]["e_s"] == {"state": "waiting", "runs_done": 0, "runs_total": 8,
-                                  "runs_by_state": {"waiting": 8, "running": 0, "complete": 0, "failed": 0},
+    assert st["steps"]["e_s"] == {"state": "waiting", "runs_done": 0, "runs_total": 14,
+                                  "runs_by_state": {"waiting": 14, "running": 0, "complete": 0, "failed": 0},
                                   "config_changed": False, "result": None}
     assert st["steps"]["mu_2"]["runs_total"] == 16
 

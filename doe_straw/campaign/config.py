@@ -713,7 +713,7 @@ def _step(v: _Validator, raw, path, position, material, meas, params, earlier: l
     options_ok = resolved is not None
     if not options_ok:
         resolved = test.resolve_options({})   # go on checking the rest of the step
-    seeded = any(o.name == "seed" for o in test.options)
+    seeded = any(o.name == "seed" for o in test.all_options())
 
     fixed_by_test = {k.replace("<wall>", material.wall_pair).replace("<particle>", material.particle_pair): x
                      for k, x in test.fixed.items()}
