@@ -20,10 +20,10 @@ from typing import Sequence
 from straw_errors import DoeStrawError
 
 from doe_straw import __version__
-from doe_straw.cli import analysis, aor, campaign, design, simulate
+from doe_straw.cli import analysis, aor, campaign, design, report, simulate
 
 #: modules that register subcommands, in help order
-COMMAND_MODULES = [design, analysis, simulate, aor, campaign]
+COMMAND_MODULES = [design, analysis, simulate, aor, campaign, report]
 
 PROG = "doe-straw"
 
