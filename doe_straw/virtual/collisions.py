@@ -148,7 +148,7 @@ class PipeCollisionTest(VirtualTest):
     fixed = _FRICTIONLESS_WALL
 
     def build(self, material, params, opts):
-        from backends.geometry import arc_channel_mesh
+        from backends.geometry import arc_channel_end_wall, arc_channel_mesh
 
         tpl = _particle(material, "straw", opts["n_spheres"])
         r = float(tpl.radii_m.max())
@@ -172,13 +172,17 @@ class PipeCollisionTest(VirtualTest):
         th0 = math.acos(cos0)
         pos = (Rc * math.sin(th0), 0.0, -Rc * cos0)
         pipe = arc_channel_mesh("pipe", material.wall.name, R, 0.0, 90.0, opts["pipe_width_mm"] * 1e-3,
-                                opts["pipe_height_mm"] * 1e-3, end_wall="start")
+                                opts["pipe_height_mm"] * 1e-3)
+        # the end wall is a wall of its own: its force is recorded separately, and its
+        # impact is not mixed with the sliding contacts on the pipe floor
+        end = arc_channel_end_wall("end_wall", material.wall.name, R, 0.0, opts["pipe_width_mm"] * 1e-3,
+                                   opts["pipe_height_mm"] * 1e-3)
         e = params.get(f"{material.wall_pair}.restitution")
         t_fall = _pendulum_quarter_period(Rc, H)
         duration = t_fall + _pendulum_quarter_period(Rc, max(e * e * H, 1e-4)) * 1.3 + 0.02
         meta = {"pipe_radius_m": R, "path_radius_m": Rc, "path_centre_m": (0.0, 0.0, 0.0),
                 "start_angles_rad": [th0], "rest_z_m": z_rest, "release_height_m": H, "end_wall_at_zero": True}
-        return _pipe_scene(material, params, tpl, [Body("straw", pos, AXIS_Y)], [pipe], duration,
+        return _pipe_scene(material, params, tpl, [Body("straw", pos, AXIS_Y)], [pipe, end], duration,
                            opts["record_interval_ms"], meta)
 
     def analyse(self, scene, result, opts):

@@ -51,14 +51,16 @@ class InclinedPlateTest(VirtualTest):
         rate = math.radians(opts["tilt_rate_deg_s"])
         tilt_s = math.radians(opts["max_angle_deg"]) / rate
         plate = RectangleWall("plate", material.wall.name, (-L / 2, -W / 2, 0.0), (L, 0.0, 0.0), (0.0, W, 0.0))
+        # once it slides the row leaves the plate: a floor well below catches it
+        floor = PlaneWall("floor", material.wall.name, (0.0, 0.0, -L), (0.0, 0.0, 1.0))
         stages = []
         if opts["settle_s"] > 0:
             stages.append(Stage("settle", opts["settle_s"]))
         stages.append(Stage("tilt", tilt_s, motions={"plate": Motion.rotate((0, 0, 0), (0, 1, 0), rate)}))
         return Scene(
             materials=material.materials, contacts=params.contacts(), templates={"row": tpl},
-            walls=[plate], bodies=[Body("row", (0.0, 0.0, r * 0.999), AXIS_Y)], stages=stages,
-            domain_lo_m=(-2 * L, -L, -2 * L), domain_hi_m=(2 * L, L, L),
+            walls=[plate, floor], bodies=[Body("row", (0.0, 0.0, r * 0.999), AXIS_Y)], stages=stages,
+            domain_lo_m=(-2.0, -2.0, -2 * L), domain_hi_m=(2.0, 2.0, L),
             record=Record(interval_s=opts["record_interval_ms"] * 1e-3),
             meta={"tilt_start_s": opts["settle_s"], "tilt_rate_rad_s": rate},
         )
