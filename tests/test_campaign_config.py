@@ -292,7 +292,7 @@ def test_scene_that_cannot_be_built(tmp_path):
 def test_design_problems(tmp_path):
     p = one(edit("type: sweep, levels: 5", "type: sweeep, levels: 5"), tmp_path)
     assert p.path == "steps[0].design.type"
-    assert p.message == "'sweeep' is not accepted; accepted: sweep, ccd, bbd, factorial, lhs, pb"
+    assert p.message == "'sweeep' is not accepted; accepted: sweep, ccd, bbd, factorial, lhs, pb, adaptive"
     p = one(edit("design: {type: ccd, alpha: 1.414, center: 5}", "design: {type: sweep, levels: 5}"), tmp_path)
     assert p.path == "steps[1].design.type" and "a sweep varies one factor; this step has 2" in p.message
     p = one(edit("design: {type: sweep, levels: 5}", "design: {type: sweep, levels: 5, values: [0.34, 0.38]}"),

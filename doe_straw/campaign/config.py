@@ -55,10 +55,17 @@ __all__ = [
     "material_to_dict",
     "material_from_dict",
     "DESIGN_TYPES",
+    "ADAPTIVE",
+    "default_initial_design",
     "SURROGATES",
 ]
 
+#: fixed designs (also the designs an adaptive design may start from)
 DESIGN_TYPES = ("sweep", "ccd", "bbd", "factorial", "lhs", "pb")
+#: the sequential design type: ``design: {type: adaptive, initial: {...}, tolerance: ...}``
+ADAPTIVE = "adaptive"
+#: default ``max_runs`` of an adaptive design (points, initial ones included)
+ADAPTIVE_MAX_RUNS = 20
 SURROGATES = ("linear", "quadratic", "cubic", "gp")
 RULES = ("closest_to_centre", "closest_to_reference")
 _NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
@@ -149,7 +156,8 @@ class Step:
     factors: list[tuple[str, float, float]] = field(default_factory=list)
     declared_factors: list[str] = field(default_factory=list)  # every key under 'factors', valid or not
     design: dict | None = None              # {"type": ..., **arguments}
-    design_table: Any = None                # pandas DataFrame (designs module layout)
+    design_table: Any = None                # pandas DataFrame (designs module layout); adaptive: the initial design
+    adaptive: dict | None = None            # resolved settings of an adaptive design (None for a fixed design)
     surrogate: str | None = None
     surrogate_options: dict = field(default_factory=dict)
     targets: list[Target] = field(default_factory=list)
@@ -487,6 +495,8 @@ DESIGN_KEYS = {
     "factorial": {"type": True, "levels": False},
     "lhs": {"type": True, "samples": True, "seed": False, "criterion": False},
     "pb": {"type": True},
+    "adaptive": {"type": True, "initial": False, "tolerance": True, "max_runs": False, "batch_size": False,
+                 "seed": False, "acquisition": False, "locate": False, "confidence": False},
 }
 SURROGATE_KEYS = {"name": True, "options": False}
 TARGET_KEYS = {"index": True, "measurement": False, "value": False, "at": False, "spread": False}
@@ -881,15 +891,15 @@ def _fixed(v, material, value, path, earlier: list[Step], factor_keys, fixed_by_
 
 
 def _calibration(v: _Validator, step: Step, s: dict, path, material, meas, test, factors_ok: bool = True) -> None:
-    from ..designs import (box_behnken, central_composite, full_factorial, latin_hypercube,
-                           level_sweep, plackett_burman)
     from ..factors import Factor, FactorSpace
 
     for k in ("design", "targets"):
         if k not in s:
             v.err(path, f"a calibration step needs '{k}'")
+    raw_d = s.get("design")
+    adaptive = isinstance(raw_d, Mapping) and raw_d.get("type") == ADAPTIVE
     # surrogate --------------------------------------------------------------------------------
-    sur = s.get("surrogate", "quadratic")
+    sur = s.get("surrogate", "gp" if adaptive else "quadratic")
     sp = path + ("surrogate",)
     sur_opts: dict = {}
     if isinstance(sur, Mapping):
@@ -905,7 +915,16 @@ def _calibration(v: _Validator, step: Step, s: dict, path, material, meas, test,
         if bad in sur_opts:
             v.fail(path + ("surrogate", "options", bad), f"'{bad}' is set by the campaign from the factors and "
                                                          f"the surrogate name; remove it")
-    if sur == "gp":
+    if adaptive:
+        if sur != "gp":
+            v.err(sp, f"an adaptive design places its runs with a Gaussian process and fits one: the surrogate "
+                      f"must be 'gp' (or left out); got {sur!r}")
+            sur = "gp"
+        if "random_state" in sur_opts:
+            v.err(path + ("surrogate", "options", "random_state"), "the Gaussian processes of an adaptive design "
+                                                                  "are seeded by design.seed; remove random_state")
+            sur_opts.pop("random_state")
+    elif sur == "gp":
         sur_opts.setdefault("random_state", 0)
     step.surrogate, step.surrogate_options = sur, sur_opts
     k = len(step.factors)
@@ -915,8 +934,8 @@ def _calibration(v: _Validator, step: Step, s: dict, path, material, meas, test,
 
     # design ---------------------------------------------------------------------------------------
     table = None
-    if "design" in s and not factors_ok and isinstance(s["design"], Mapping):
-        d = s["design"]
+    if "design" in s and not factors_ok and isinstance(raw_d, Mapping):
+        d = raw_d
         if d.get("type") in DESIGN_KEYS:
             _run(v.mapping, d, path + ("design",), DESIGN_KEYS[d["type"]], f"a '{d['type']}' design mapping")
         else:
@@ -924,78 +943,46 @@ def _calibration(v: _Validator, step: Step, s: dict, path, material, meas, test,
     if "design" in s and factors_ok:
         space = FactorSpace([Factor(key, lo, hi) for key, lo, hi in step.factors])
         dp = path + ("design",)
-        d = s["design"]
+        d = raw_d
+        all_types = ", ".join(DESIGN_TYPES + (ADAPTIVE,))
         if isinstance(d, Mapping) and "type" not in d:
-            v.fail(dp, f"missing required key 'type'; accepted types: {', '.join(DESIGN_TYPES)}")
+            v.fail(dp, f"missing required key 'type'; accepted types: {all_types}")
         if not isinstance(d, Mapping):
-            v.fail(dp, f"must be a mapping with 'type' ({', '.join(DESIGN_TYPES)}); got {_kind(d)} {_show(d)}")
-        dtype = v.string(d.get("type"), dp + ("type",), DESIGN_TYPES)
+            v.fail(dp, f"must be a mapping with 'type' ({all_types}); got {_kind(d)} {_show(d)}")
+        if adaptive:
+            dtype = ADAPTIVE
+        else:
+            t = d.get("type")
+            if isinstance(t, str) and t not in DESIGN_TYPES and _close(t, (ADAPTIVE,)):
+                v.fail(dp + ("type",), f"{t!r} is not accepted{_close(t, (ADAPTIVE,))}; accepted: {all_types}")
+            dtype = v.string(t, dp + ("type",), DESIGN_TYPES + (ADAPTIVE,))
         d = v.mapping(d, dp, DESIGN_KEYS[dtype], f"a '{dtype}' design mapping")
-        try:
-            if dtype == "sweep":
-                if k != 1:
-                    v.fail(dp + ("type",), f"a sweep varies one factor; this step has {k}: "
-                                           f"{', '.join(step.factor_names)} (use ccd, bbd, factorial or lhs)")
-                if ("levels" in d) == ("values" in d):
-                    v.fail(dp, "a sweep needs exactly one of 'levels' (a count) and 'values' (a list)")
-                if "levels" in d:
-                    n = v.integer(d["levels"], dp + ("levels",), 2)
-                    table = level_sweep(space, n_levels=n)
-                else:
-                    vals = d["values"]
-                    if not isinstance(vals, list):
-                        v.fail(dp + ("values",), f"must be a list of numbers; got {_kind(vals)}")
-                    vals = [v.number(x, dp + ("values", i)) for i, x in enumerate(vals)]
-                    table = level_sweep(space, levels=vals)
-            elif dtype == "ccd":
-                alpha = d.get("alpha", "rotatable")
-                if isinstance(alpha, bool) or not isinstance(alpha, (str, numbers.Real)):
-                    v.fail(dp + ("alpha",), f"must be 'rotatable', 'orthogonal', 'face' or a positive number; "
-                                            f"got {_show(alpha)}")
-                center = v.integer(d.get("center", 5), dp + ("center",), 0)
-                kind = d.get("kind", "circumscribed")
-                kind = v.string(kind, dp + ("kind",), ("circumscribed", "inscribed", "faced"))
-                table = central_composite(space, alpha=alpha, n_center=center, kind=kind)
-            elif dtype == "bbd":
-                table = box_behnken(space, n_center=v.integer(d.get("center", 3), dp + ("center",), 0))
-            elif dtype == "factorial":
-                lv = d.get("levels", 2)
-                if isinstance(lv, list):
-                    lv = [v.integer(x, dp + ("levels", i), 2) for i, x in enumerate(lv)]
-                else:
-                    lv = v.integer(lv, dp + ("levels",), 2)
-                table = full_factorial(space, n_levels=lv)
-            elif dtype == "lhs":
-                n = v.integer(d.get("samples"), dp + ("samples",), 2)
-                seed = v.integer(d.get("seed", 0), dp + ("seed",), 0)
-                crit = d.get("criterion")
-                if crit is not None:
-                    crit = v.string(crit, dp + ("criterion",),
-                                    ("center", "maximin", "centermaximin", "correlation"))
-                table = latin_hypercube(space, n_samples=n, seed=seed, criterion=crit)
-            else:
-                table = plackett_burman(space)
-        except ConfigError as exc:
-            v.fail(dp, str(exc))
+        if adaptive:
+            table = _adaptive_design(v, step, d, dp, space, material)
+            tdp = dp + ("initial",)
+        else:
+            table = _fixed_design(v, dtype, d, dp, space, step)
+            tdp = dp
         step.design = dict(d)
         # every design point must be physically possible (axial points leave the ranges)
         for key in step.factor_names:
             col = table[key].to_numpy(dtype=float)
             bad = [float(x) for x in col if physical_problem(key, float(x))]
             if bad:
-                v.err(dp, f"the design puts {key} at {', '.join(f'{x:.6g}' for x in sorted(set(bad)))}, which is "
-                          f"impossible ({physical_problem(key, bad[0])}); narrow the range of "
-                          f"{key} or use an inscribed or face-centred design")
+                v.err(tdp, f"the design puts {key} at {', '.join(f'{x:.6g}' for x in sorted(set(bad)))}, which is "
+                           f"impossible ({physical_problem(key, bad[0])}); narrow the range of "
+                           f"{key} or use an inscribed or face-centred design")
         for key in step.factor_names:
             table[key] = [_round(x) for x in table[key]]
         step.design_table = table
         n_rows = len(table)
         distinct = len({tuple(r) for r in table[step.factor_names].itertuples(index=False)})
         step.planned_design_runs = n_rows * step.repeats if step.seeded else distinct
+        what = "initial design" if adaptive else "design"
         if step.planned_design_runs < step.min_fit_runs:
-            v.err(dp, f"the design gives {step.planned_design_runs} distinct run(s); a {sur} surrogate in {k} "
-                      f"factor(s) has {step.n_terms} terms and needs at least {step.min_fit_runs} runs; add levels "
-                      f"or points")
+            v.err(tdp, f"the {what} gives {step.planned_design_runs} distinct run(s); a {sur} surrogate in {k} "
+                       f"factor(s) has {step.n_terms} terms and needs at least {step.min_fit_runs} runs; add levels "
+                       f"or points")
         else:
             _dry_fit(v, step, table, path + ("surrogate",))
 
@@ -1003,10 +990,14 @@ def _calibration(v: _Validator, step: Step, s: dict, path, material, meas, test,
     if "min_runs" in s:
         m = _run(v.integer, s["min_runs"], path + ("min_runs",), 1)
         if m is not None:
-            hi = max(step.planned_design_runs, step.min_fit_runs)
+            most = step.planned_design_runs
+            if step.adaptive is not None:
+                most = step.adaptive["max_runs"] * (step.repeats if step.seeded else 1)
+            hi = max(most, step.min_fit_runs)
             if not step.min_fit_runs <= m <= hi:
                 v.err(path + ("min_runs",), f"{m} is not accepted: the {sur} fit needs at least "
-                                            f"{step.min_fit_runs} runs and the design has {step.planned_design_runs}; "
+                                            f"{step.min_fit_runs} runs and the design has "
+                                            f"{'up to ' if step.adaptive is not None else ''}{most}; "
                                             f"accepted: {step.min_fit_runs} to {hi}")
             step.min_runs = m
     if step.min_runs is None:
@@ -1058,6 +1049,169 @@ def _calibration(v: _Validator, step: Step, s: dict, path, material, meas, test,
         step.rule = rule
 
 
+def _fixed_design(v: _Validator, dtype: str, d: Mapping, dp, space, step: Step):
+    """The table of a fixed design (``sweep`` ... ``pb``) with its keys ``d`` (already key-checked)."""
+    from ..designs import (box_behnken, central_composite, full_factorial, latin_hypercube,
+                           level_sweep, plackett_burman)
+
+    k = space.k
+    try:
+        if dtype == "sweep":
+            if k != 1:
+                v.fail(dp + ("type",), f"a sweep varies one factor; this step has {k}: "
+                                       f"{', '.join(step.factor_names)} (use ccd, bbd, factorial or lhs)")
+            if ("levels" in d) == ("values" in d):
+                v.fail(dp, "a sweep needs exactly one of 'levels' (a count) and 'values' (a list)")
+            if "levels" in d:
+                n = v.integer(d["levels"], dp + ("levels",), 2)
+                return level_sweep(space, n_levels=n)
+            vals = d["values"]
+            if not isinstance(vals, list):
+                v.fail(dp + ("values",), f"must be a list of numbers; got {_kind(vals)}")
+            vals = [v.number(x, dp + ("values", i)) for i, x in enumerate(vals)]
+            return level_sweep(space, levels=vals)
+        if dtype == "ccd":
+            alpha = d.get("alpha", "rotatable")
+            if isinstance(alpha, bool) or not isinstance(alpha, (str, numbers.Real)):
+                v.fail(dp + ("alpha",), f"must be 'rotatable', 'orthogonal', 'face' or a positive number; "
+                                        f"got {_show(alpha)}")
+            center = v.integer(d.get("center", 5), dp + ("center",), 0)
+            kind = d.get("kind", "circumscribed")
+            kind = v.string(kind, dp + ("kind",), ("circumscribed", "inscribed", "faced"))
+            return central_composite(space, alpha=alpha, n_center=center, kind=kind)
+        if dtype == "bbd":
+            return box_behnken(space, n_center=v.integer(d.get("center", 3), dp + ("center",), 0))
+        if dtype == "factorial":
+            lv = d.get("levels", 2)
+            if isinstance(lv, list):
+                lv = [v.integer(x, dp + ("levels", i), 2) for i, x in enumerate(lv)]
+            else:
+                lv = v.integer(lv, dp + ("levels",), 2)
+            return full_factorial(space, n_levels=lv)
+        if dtype == "lhs":
+            n = v.integer(d.get("samples"), dp + ("samples",), 2)
+            seed = v.integer(d.get("seed", 0), dp + ("seed",), 0)
+            crit = d.get("criterion")
+            if crit is not None:
+                crit = v.string(crit, dp + ("criterion",),
+                                ("center", "maximin", "centermaximin", "correlation"))
+            return latin_hypercube(space, n_samples=n, seed=seed, criterion=crit)
+        return plackett_burman(space)
+    except ConfigError as exc:
+        v.fail(dp, str(exc))
+
+
+def default_initial_design(space, seed: int = 0):
+    """Initial design of an adaptive step without ``initial``: as :func:`doe_straw.adaptive.adaptive_design`
+    chooses it: low, centre and high for one factor; the 2^k corners and the centre for 2-3
+    factors; a maximin Latin hypercube of 2k + 2 points (seeded by ``seed``) beyond."""
+    from ..designs import _frame, latin_hypercube
+
+    k = space.k
+    if k == 1:
+        coded = np.array([[-1.0], [0.0], [1.0]])
+    elif k <= 3:
+        corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * k, indexing="ij")).reshape(k, -1).T
+        coded = np.vstack([corners, np.zeros((1, k))])
+    else:
+        return latin_hypercube(space, n_samples=2 * k + 2, seed=seed, criterion="maximin")
+    return _frame(space, coded)
+
+
+def _tolerance(v: _Validator, value, path, step: Step, material) -> dict:
+    """design.tolerance: one number > 0 for every factor, or a mapping factor key -> number > 0."""
+    names = step.factor_names
+    accepted = (f"a number > 0 (factor units, for every factor) or a mapping with a number > 0 for each "
+                f"factor ({', '.join(names)})")
+    if isinstance(value, Mapping):
+        out, given = {}, set()
+        for rk, rv in value.items():
+            p = path + (str(rk),)
+            key = _run(_parameter_key, v, material, rk, p)
+            if key is None:
+                continue
+            given.add(key)
+            num = _run(v.number, rv, p, "a number > 0 (factor units)")
+            if num is None:
+                continue
+            if key not in names:
+                v.err(p, f"{key} is not a factor of this step; accepted: {', '.join(names)}")
+                continue
+            if num <= 0:
+                v.err(p, f"must be a number > 0 (factor units); got {num:g}")
+                continue
+            out[key] = num
+        missing = [n for n in names if n not in given]
+        if missing:
+            v.err(path, f"missing a tolerance for {', '.join(missing)}; {accepted}")
+        if len(out) != len(names):
+            raise _Invalid
+    else:
+        num = v.number(value, path, accepted)
+        if num <= 0:
+            v.fail(path, f"must be {accepted}; got {num:g}")
+        out = {n: num for n in names}
+    for key, lo, hi in step.factors:
+        if out[key] >= hi - lo:
+            v.err(path + ((key,) if isinstance(value, Mapping) else ()),
+                  f"a tolerance of {out[key]:g} for {key} is not smaller than its range [{lo:g}, {hi:g}]; "
+                  f"it would accept any point: give a tolerance below {hi - lo:g}")
+    return {n: float(out[n]) for n in names}
+
+
+def _adaptive_design(v: _Validator, step: Step, d: Mapping, dp, space, material):
+    """Validate an adaptive design (``type: adaptive``); set ``step.adaptive``; return the initial table."""
+    from ..adaptive import ACQUISITIONS, LOCATE_MODES
+
+    seed = _run(v.integer, d.get("seed", 0), dp + ("seed",), 0)
+    batch = _run(v.integer, d.get("batch_size", 1), dp + ("batch_size",), 1)
+    max_runs = _run(v.integer, d.get("max_runs", ADAPTIVE_MAX_RUNS), dp + ("max_runs",), 2)
+    # (a missing 'tolerance' is reported by the key check of the design mapping)
+    tol = _run(_tolerance, v, d["tolerance"], dp + ("tolerance",), step, material) if "tolerance" in d else None
+    acq = _run(v.string, d.get("acquisition", "auto"), dp + ("acquisition",), ACQUISITIONS)
+    loc = _run(v.string, d.get("locate", "auto"), dp + ("locate",), LOCATE_MODES)
+    conf = _run(v.number, d.get("confidence", 0.95), dp + ("confidence",), "a number in (0, 1)")
+    if conf is not None and not 0.0 < conf < 1.0:
+        v.err(dp + ("confidence",), f"must be a number in (0, 1), such as 0.95; got {conf:g}")
+        conf = None
+    ip = dp + ("initial",)
+    if "initial" in d:
+        init = d["initial"]
+        if not isinstance(init, Mapping):
+            v.fail(ip, f"must be a design mapping with 'type' ({', '.join(DESIGN_TYPES)}), the design the "
+                       f"adaptive runs start from; got {_kind(init)} {_show(init)}")
+        if "type" not in init:
+            v.fail(ip, f"missing required key 'type'; accepted types: {', '.join(DESIGN_TYPES)}")
+        if init.get("type") == ADAPTIVE:
+            v.fail(ip + ("type",), f"an adaptive design starts from a fixed design; accepted: "
+                                   f"{', '.join(DESIGN_TYPES)}")
+        itype = v.string(init.get("type"), ip + ("type",), DESIGN_TYPES)
+        init = v.mapping(init, ip, DESIGN_KEYS[itype], f"a '{itype}' design mapping")
+        table = _fixed_design(v, itype, init, ip, space, step)
+        initial = {str(k): x for k, x in init.items()}
+    else:
+        table = default_initial_design(space, seed or 0)
+        initial = {"type": "default"}
+    coded = table[space.coded_names].to_numpy(dtype=float)
+    outside = np.abs(coded) > 1.0 + 1e-9
+    if outside.any():
+        worst = float(np.max(np.abs(coded)))
+        v.err(ip, f"the initial design puts {int(outside.any(axis=1).sum())} point(s) outside the factor ranges "
+                  f"(up to {worst:.4g} in coded units: the axial points of a circumscribed CCD); an adaptive design "
+                  f"runs inside the ranges only: use kind: inscribed or kind: faced, or another design")
+    n_points = len(table)
+    if max_runs is not None and max_runs < n_points:
+        v.err(dp + ("max_runs",), f"must be >= the {n_points} point(s) of the initial design (the budget includes "
+                                  f"them); got {max_runs}")
+        max_runs = None
+    if None in (seed, batch, max_runs, tol, acq, loc, conf):
+        step.adaptive = None
+        raise _Invalid
+    step.adaptive = {"initial": initial, "n_initial": n_points, "tolerance": tol, "max_runs": max_runs,
+                     "batch_size": batch, "seed": seed, "acquisition": acq, "locate": loc, "confidence": conf}
+    return table
+
+
 def _dry_fit(v: _Validator, step: Step, table, path) -> None:
     """Fit the surrogate once on the design with a made-up response: catches bad arguments."""
     from surrogates import make_surrogate
@@ -1065,9 +1219,14 @@ def _dry_fit(v: _Validator, step: Step, table, path) -> None:
     X = table[step.factor_names].to_numpy(dtype=float)
     Z = table[[f"{n}_coded" for n in step.factor_names]].to_numpy(dtype=float)
     y = 1.0 + Z.sum(axis=1) + 0.3 * (Z ** 2).sum(axis=1) + 0.01 * np.sin(7.0 * Z).sum(axis=1)
+    options = dict(step.surrogate_options)
+    if step.adaptive is not None and "kernel" not in options:   # the prior adaptive_design fits with
+        from ..adaptive import adaptive_kernel
+
+        options["kernel"] = adaptive_kernel(len(step.factors))
     try:
         model = make_surrogate(step.surrogate, factor_names=step.factor_names,
-                               factor_ranges=[(lo, hi) for _, lo, hi in step.factors], **step.surrogate_options)
+                               factor_ranges=[(lo, hi) for _, lo, hi in step.factors], **options)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             model.fit(X, y)

@@ -17,6 +17,13 @@ in order.  For each step:
    compared index;
 4. the step result (a JSON dict, layout in ``docs/campaigns.md``) goes to the store.
 
+An adaptive step (``design: {type: adaptive, ...}``) replaces 2. by
+:func:`doe_straw.adaptive.adaptive_design`: its initial design, then the runs a Gaussian
+process asks for, batch by batch, each point a normal run (run key, store, executor) until the
+target is located within the tolerance or ``max_runs`` is spent; the design is a deterministic
+function of the stored responses, so a resumed (or repeated) ``run`` replays it from the store
+and goes on where it stopped (:func:`_run_adaptive`).
+
 Failure policy: a failed run is recorded with its error and never retried automatically
 (``retry_failed=True`` retries).  A calibration step goes on when at least ``min_runs``
 design runs gave a finite value of every target index; otherwise it fails, and so does a
@@ -236,6 +243,175 @@ def analyse_verification(step: Step, plan: list[PlannedRun], runs: dict) -> dict
             "failed_runs": failed, "warnings": warnings_out}
 
 
+# --- adaptive designs -----------------------------------------------------------------------------------
+class _AdaptiveEvaluator:
+    """``evaluate(points)`` for :func:`doe_straw.adaptive.adaptive_design`: every point a normal run.
+
+    Each call plans one run per point and repeat (seeds as in :func:`plan_design`: replicate
+    *j* of a point, repeat *r* -> ``seed + j * repeats + r``), links the whole design so far to
+    the step in the store, brings the new runs to ``complete`` or ``failed`` through
+    :func:`run_batch` (a completed run is never repeated: on a resumed campaign the design is
+    replayed from the stored results) and returns per point the mean of the finite values of
+    each target index over its repeats (NaN when no repeat gave one).
+    """
+
+    def __init__(self, campaign, step: Step, store: Store, executor, owner, info, base, retry_failed, progress):
+        self.campaign, self.step, self.store, self.executor = campaign, step, store, executor
+        self.owner, self.info, self.base = owner, info, base
+        self.retry_failed, self.progress = retry_failed, progress
+        self.plan: list[PlannedRun] = []
+        self.runs: dict[str, dict] = {}
+        self.n_points = 0
+        self.calls = 0
+        self._seen: dict[tuple, int] = {}
+        self._seed0 = int(step.resolved_options.get("seed", 0)) if step.seeded else None
+
+    def __call__(self, points):
+        import pandas as pd
+
+        from .config import _round
+
+        step, names = self.step, self.step.factor_names
+        new: list[PlannedRun] = []
+        for row in points.to_dict(orient="records"):
+            values = {n: _round(row[n]) for n in names}
+            tup = tuple(values[n] for n in names)
+            occurrence = self._seen.get(tup, 0)
+            self._seen[tup] = occurrence + 1
+            self.n_points += 1
+            for r in range(step.repeats):
+                opts = dict(step.resolved_options)
+                if self._seed0 is not None:
+                    opts["seed"] = self._seed0 + occurrence * step.repeats + r
+                spec = _spec(self.campaign, step, opts, {**self.base, **values}, self.info)
+                new.append(PlannedRun(self.n_points, r, spec, spec.key(), values))
+        self.plan += new
+        self.store.add_runs((p.key, p.spec.identity()) for p in new)
+        self.store.link_runs(self.campaign.name, step.name, "design",
+                             [(p.point, p.repeat, p.key) for p in self.plan])
+        what = "initial design" if self.calls == 0 else f"adaptive batch {self.calls}"
+        self.calls += 1
+        runs = run_batch(self.store, [p.spec for p in new], self.executor, owner=self.owner,
+                         retry_failed=self.retry_failed, progress=self.progress,
+                         desc=f"[{step.position + 1}/{len(self.campaign.steps)}] {step.name} {what}")
+        self.runs.update(runs)
+        out: dict[str, list] = {t.index: [] for t in step.targets}
+        first = new[0].point if new else 0
+        for point in range(first, self.n_points + 1):
+            ps = [p for p in new if p.point == point]
+            for t in step.targets:
+                vals = [float(runs[p.key]["indices"][t.index]) for p in ps
+                        if runs[p.key]["state"] == "complete" and _finite((runs[p.key]["indices"] or {}).get(t.index))]
+                out[t.index].append(float(np.mean(vals)) if vals else math.nan)
+        return pd.DataFrame(out)
+
+
+def _adaptive_rows(step: Step, plan: list[PlannedRun], runs: dict, points: list[dict]) -> list[dict]:
+    """Design rows of an adaptive step: as :func:`_design_rows`, with the point's ``source``,
+    ``batch`` and ``acquisition`` score."""
+    rows = []
+    for p in plan:
+        r = runs[p.key]
+        coded = {}
+        for n, lo, hi in step.factors:
+            coded[f"{n}_coded"] = (p.values[n] - (lo + hi) / 2.0) / ((hi - lo) / 2.0)
+        info = points[p.point - 1] if p.point - 1 < len(points) else {}
+        rows.append({"point": p.point, "repeat": p.repeat, "seed": p.spec.seed, **p.values, **coded,
+                     "source": info.get("source"), "batch": info.get("batch"),
+                     "acquisition": info.get("acquisition"),
+                     "run_key": p.key, "state": r["state"], "indices": r["indices"],
+                     "error": None if r["state"] != "failed" else f"{r['error_type']}: {r['error_message']}"})
+    return rows
+
+
+def _run_adaptive(campaign, step: Step, store: Store, executor, owner, info, base, retry_failed, progress, log,
+                  result: dict) -> dict:
+    """Run the design of an adaptive step (:func:`doe_straw.adaptive.adaptive_design`); fill ``result``.
+
+    The design is a deterministic function of the responses (same seed, same runs, same
+    choices), so it is simply run again from its initial design on every ``run``: the runs
+    already in the store are not repeated but read back, the design retraces its steps up to
+    where it was interrupted and goes on from there, and a completed step adds no run.
+
+    Returns the calibrated values; raises :class:`StepFailed` (with ``result`` filled as far as
+    it got) when too few runs gave a value, no point of the fitted model reaches the targets,
+    or a target is out of reach with confidence.
+    """
+    from ..adaptive import adaptive_design
+    from ..factors import Factor, FactorSpace
+    from .store import _clean
+
+    a = step.adaptive
+    space = FactorSpace([Factor(k, lo, hi) for k, lo, hi in step.factors])
+    evaluate = _AdaptiveEvaluator(campaign, step, store, executor, owner, info, base, retry_failed, progress)
+    if step.verification is None:
+        store.unlink_phase(campaign.name, step.name, "verification")
+    spread = {t.index: t.spread for t in step.targets if t.spread is not None} or None
+    gp_options = {k: v for k, v in step.surrogate_options.items() if k != "random_state"}
+
+    def design_entry(ad=None) -> dict:
+        points = [] if ad is None else ad.runs.to_dict(orient="records")
+        return {"type": "adaptive", "arguments": step.design, "initial": a["initial"], "n_initial": a["n_initial"],
+                "tolerance": a["tolerance"], "max_runs": a["max_runs"], "batch_size": a["batch_size"],
+                "seed": a["seed"], "n_points": evaluate.n_points,
+                "n_distinct_runs": len({p.key for p in evaluate.plan}),
+                "rows": _adaptive_rows(step, evaluate.plan, evaluate.runs, points)}
+
+    result.update(surrogate={"name": "gp", "options": step.surrogate_options},
+                  targets=[t.to_dict() for t in step.targets], min_runs=step.min_runs)
+    try:
+        ad = adaptive_design(
+            evaluate, space, {t.index: t.value for t in step.targets},
+            initial_design=step.design_table[step.factor_names].copy(), tolerance=a["tolerance"],
+            max_runs=a["max_runs"], seed=a["seed"], acquisition=a["acquisition"], batch_size=a["batch_size"],
+            locate=a["locate"], confidence=a["confidence"], spread=spread, rule=step.rule,
+            reference=step.reference, gp_options=gp_options,
+            log=lambda line: _say(log, f"step {step.name}: adaptive design {line}"))
+    except DoeStrawError as exc:
+        result["design"] = design_entry()
+        result["failed_runs"] += _failed_list(evaluate.plan, evaluate.runs, "design")
+        raise StepFailed(f"step {step.name!r}: the adaptive design failed after {evaluate.n_points} point(s): "
+                         f"{exc}" + (" Fix the cause and run again with --retry-failed."
+                                     if result["failed_runs"] else "")) from None
+    plan, runs = evaluate.plan, evaluate.runs
+    result["design"] = design_entry(ad)
+    result["adaptive"] = _clean(ad.to_dict())
+    result["failed_runs"] += _failed_list(plan, runs, "design")
+    if result["failed_runs"]:
+        result["warnings"].append(f"{len(result['failed_runs'])} design run(s) failed")
+    n_distinct = result["design"]["n_distinct_runs"]
+    _say(log, f"step {step.name}: adaptive design: {ad.n_runs} point(s) ({ad.n_initial} initial + {ad.n_adaptive} "
+              f"added), {n_distinct} DEM run(s); {'converged' if ad.converged else 'not converged'}: "
+              f"{ad.stop_reason}")
+    # runs that gave a value of every target: as many as the fit needs?
+    usable = {p.key for p in plan if runs[p.key]["state"] == "complete"
+              and all(_finite((runs[p.key]["indices"] or {}).get(t.index)) for t in step.targets)}
+    if ad.models:
+        result["fit"] = {idx: m.to_dict() for idx, m in ad.models.items()}
+        result["fit_runs"] = {idx: int(m.n_samples_) for idx, m in ad.models.items()}
+    if len(usable) < step.min_runs:
+        raise StepFailed(f"step {step.name!r}: only {len(usable)} of {n_distinct} design runs gave a finite value "
+                         f"of every target; the fit needs at least {step.min_runs} (min_runs). "
+                         "Fix the cause and run again with --retry-failed.")
+    if ad.inversion is not None:
+        result["inversion"] = ad.inversion.to_dict()
+    if not ad.converged and ad.stop_reason.startswith("a target is out of reach"):
+        raise StepFailed(f"step {step.name!r}: the adaptive design stopped after {ad.n_runs} point(s): "
+                         f"{ad.stop_reason}. Widen the factor ranges or check the target.")
+    if ad.solution is None or ad.inversion is None:
+        raise StepFailed(f"step {step.name!r}: the adaptive design ended with no point of the fitted Gaussian "
+                         f"process reaching the targets inside the factor ranges ({ad.stop_reason}). Widen the "
+                         f"factor ranges, check the target, or raise max_runs.")
+    if not ad.converged:
+        result["warnings"].append(f"the adaptive design stopped before the target was located within the "
+                                  f"tolerance ({ad.stop_reason}); the calibrated value is its best estimate")
+    solution = {k: _round10(v) for k, v in ad.solution.items()}
+    result["calibrated"] = solution
+    shown = ", ".join(f"{k} = {v:.6g}" for k, v in solution.items())
+    _say(log, f"step {step.name}: {shown} ({ad.inversion.explanation})")
+    return solution
+
+
 # --- the campaign ------------------------------------------------------------------------------------
 def _say(log, text: str) -> None:
     if log is not None:
@@ -325,7 +501,11 @@ def _run_step(campaign, step: Step, store: Store, executor, owner, info, calibra
     store.set_step(campaign.name, step.name, step.position, "running", step.config_hash, None)
     solution: dict = {}
     try:
-        if step.calibrates:
+        if step.calibrates and step.adaptive is not None:
+            solution = _run_adaptive(campaign, step, store, executor, owner, info, base, retry_failed, progress,
+                                     log, result)
+            calibrated[step.name] = solution
+        elif step.calibrates:
             plan = plan_design(campaign, step, base, info)
             store.add_runs((p.key, p.spec.identity()) for p in plan)
             store.link_runs(campaign.name, step.name, "design", [(p.point, p.repeat, p.key) for p in plan])
