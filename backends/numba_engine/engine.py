@@ -1,0 +1,799 @@
+"""The built-in Numba DEM engine: :class:`NumbaBackend`.
+
+A scene is packed once into flat arrays (bodies, spheres, walls, contact parameters), then
+the run advances in njit-compiled blocks of many steps between record / check points, so
+there is no per-step Python work.  See the sibling modules for the physics:
+
+* :mod:`.kernels` -- Hertz-Mindlin (no slip) contact law, quaternions, closest points;
+* :mod:`.forces` -- sphere-sphere and sphere-wall loops, the damping share of a body pair
+  (effective mass / number of simultaneous sphere contacts of the two bodies), mesh-contact
+  deduplication;
+* :mod:`.integrate` -- leapfrog velocity Verlet, the symplectic rigid-body rotation,
+  rolling friction with its stop limiter, kinematic walls;
+* :mod:`.neighbours` -- cell grid and Verlet lists (rebuilt when a sphere moved more than
+  half the skin).
+
+Every kernel exists in a serial and a parallel (``prange`` over a few chunks) form; one
+thread or fewer than ``PARALLEL_MIN_SPHERES`` spheres use the serial ones.  Forces of the
+chunks go to separate buffers that are summed afterwards, so a run is deterministic for a
+given thread count.  Contact velocities are predicted at the end of the step
+(``v + dt/2 a``), which makes the damping second-order accurate.
+
+Normal force and "no attraction"
+--------------------------------
+With EDEM's damping, ``gamma_n = -2 sqrt(5/6) beta sqrt(S_n m*)``, the damped Hertz
+oscillator rebounds with *exactly* the input restitution at any speed -- but only if the
+total normal force may become slightly attractive at the very end of the contact (where the
+damping term outweighs the elastic one).  Clamping it at >= 0 raises the rebound (input
+e = 0.357 gives 0.439).  The default (``clamp_normal_force=False``) therefore keeps EDEM's
+behaviour; the friction cap and the rolling torque always use ``max(F_n, 0)``.
+
+Time step
+---------
+At the default 20 % of the Rayleigh time a soft straw contact lasts only ~7 steps and the
+rebound of a straw sphere is 4-6 % below the input e; 2-5 % of the Rayleigh time
+(``Scene.rayleigh_fraction``) brings it within 0.1-1 %.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numba
+import numpy as np
+from numba import njit
+
+from straw_errors import SceneError, SimulationDiverged
+
+from ..result import RunDiagnostics, RunResult, quaternion_to_matrix
+from ..scene import CylinderWall, MeshWall, PlaneWall, RectangleWall, Scene
+from .forces import MAXC, pair_forces_par, pair_forces_ser, wall_forces_par, wall_forces_ser
+from .integrate import bodies_par, bodies_ser, update_walls, wall_pose
+from .kernels import beta_from_restitution, effective_moduli
+from .neighbours import (bin_spheres, build_pairs_par, build_pairs_ser, build_wall_candidates, chunk_bounds,
+                         grid_setup, segment_work, transfer_history)
+
+KERNEL_VERSION = "1"
+"""Bumped whenever the engine's physics (and so its results) change."""
+
+PARALLEL_MIN_SPHERES = 600
+_CAUSES = {1: "nan", 2: "left_domain", 3: "overlap"}
+
+# fp layout
+FP_DT, FP_MAXOV, FP_GX, FP_SKIN = 0, 1, 2, 11
+FP_DOM_LO, FP_DOM_HI = 5, 8
+
+
+# --------------------------------------------------------------------------------------
+# njit driver
+# --------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _rebuild_ser(S, W, NL, b_first, n_chunks, fp):
+    """New neighbour lists (sphere pairs, sphere -> wall candidates) with histories carried over."""
+    s_body, s_loc, s_rad, s_mat, s_pos, s_ref = S
+    w_kind, w_p, w_n, w_r, w_len = W[0], W[4], W[5], W[6], W[7]
+    verts, verts_ref, tris, moving = W[10], W[11], W[12], W[14]
+    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk = NL
+    skin = fp[FP_SKIN]
+    rmax = 0.0
+    rmin = 1e300
+    for s in range(s_rad.shape[0]):
+        rmax = max(rmax, s_rad[s])
+        rmin = min(rmin, s_rad[s])
+    cell_min = max(2.0 * rmax + skin, 2.5 * rmin)
+    n_s = s_pos.shape[0]
+    lo, cell, nx, ny, nz = grid_setup(s_pos, cell_min, max(64, 4 * n_s))
+    cs, items = bin_spheres(s_pos, lo, cell, nx, ny, nz)
+    pi, pj, key, seg = build_pairs_ser(s_pos, s_rad, s_body, b_first, skin, lo, cell, nx, ny, nz, cs, items,
+                                      p_i.shape[0] + p_i.shape[0] // 4 + 64)
+    h = transfer_history(p_key, p_i, p_j, p_h, key, pi, pj)
+    pch = chunk_bounds(segment_work(seg, pi, pj, s_pos, s_rad), n_chunks) if n_chunks > 1 else chunk_bounds(seg, 1)
+    ms, mt = build_wall_candidates(s_pos, s_rad, skin, w_kind, w_p, w_n, w_r, w_len, moving, verts, tris,
+                                   lo, cell, nx, ny, nz, cs, items)
+    s_ref[:, :] = s_pos
+    verts_ref[:, :] = verts
+    return (pi, pj, key, h, seg, pch, ms, mt, b_chunk)
+
+
+@njit(cache=True)
+def _forces_ser(B, S, W, MV, C, BUF, NL, P):
+    b_pos, b_vel, b_q, b_L, b_w, b_mass, b_inertia, b_iso, b_first, b_f, b_t, b_m, b_cmax, b_vp, b_wp = B
+    s_body, s_loc, s_rad, s_mat, s_pos, s_ref = S
+    (w_kind, w_mat, w_p0, w_n0, w_p, w_n, w_r, w_len, w_vfirst, verts0, verts, verts_ref, tris, tri_wall,
+     moving, w_active, w_rot, w_tr, w_r0, w_t0, tmp) = W
+    mv_kind, mv_vel, mv_apt, mv_axis, mv_omega, mv_rate, mv_t, mv_list = MV
+    sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount = C
+    buf_f, buf_t, buf_m, buf_w, wall_f = BUF
+    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk = NL
+    pair_tab, ip, fp, err = P
+    pair_forces_ser(p_chunk, p_seg, p_i, p_j, p_h, s_pos, s_rad, s_mat, s_body, b_pos, b_vp, b_wp, b_mass,
+                    pair_tab, ip, fp, buf_f, buf_t, buf_m, err)
+    if w_kind.shape[0] > 0:
+        wall_forces_ser(b_chunk, b_first, s_pos, s_rad, s_mat, b_pos, b_vp, b_wp, b_mass,
+                        w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                        mv_vel, mv_omega, mv_apt, w_active,
+                        sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                        pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_w, err)
+    for w in range(wall_f.shape[0]):
+        for k in range(3):
+            v = 0.0
+            for c in range(buf_w.shape[0]):
+                v += buf_w[c, w, k]
+                buf_w[c, w, k] = 0.0
+            wall_f[w, k] = v
+
+
+@njit(cache=True)
+def _bodies_ser(n_kick, reduce, h, do_drift, dt, B, S, BUF, P, NL):
+    b_pos, b_vel, b_q, b_L, b_w, b_mass, b_inertia, b_iso, b_first, b_f, b_t, b_m, b_cmax, b_vp, b_wp = B
+    s_body, s_loc, s_rad, s_mat, s_pos, s_ref = S
+    buf_f, buf_t, buf_m, buf_w, wall_f = BUF
+    pair_tab, ip, fp, err = P
+    return bodies_ser(NL[8], b_cmax, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_L, b_w, b_mass, b_inertia,
+                      b_iso, b_first, s_loc, s_pos, s_ref, b_f, b_t, b_m, b_vp, b_wp, buf_f, buf_t, buf_m, fp, err)
+
+
+@njit(cache=True)
+def rebuild_ser(B, S, W, NL, P, n_chunks):
+    """Neighbour lists for the current state (start of a run or of a stage)."""
+    return _rebuild_ser(S, W, NL, B[8], n_chunks, P[2])
+
+
+@njit(cache=True)
+def prime_ser(B, S, W, MV, C, BUF, NL, P, n_chunks):
+    """Build the neighbour lists and evaluate the forces of the initial state."""
+    NL = _rebuild_ser(S, W, NL, B[8], n_chunks, P[2])
+    _forces_ser(B, S, W, MV, C, BUF, NL, P)
+    _bodies_ser(1, True, 0.0, False, 0.0, B, S, BUF, P, NL)
+    return NL
+
+
+@njit(cache=True)
+def advance_ser(n_steps, step, stage_step0, B, S, W, MV, C, BUF, NL, P, n_chunks):
+    """Advance ``n_steps`` time steps.  Returns ``(step, n_rebuilds, NL)``; stops early with
+    ``P[3][0] != 0`` (error code) when the run diverges.
+
+    Velocity Verlet: the closing half kick of a step and the opening half kick of the next
+    are done in the same pass over the bodies as the next drift; the block starts and ends
+    with a half kick, so that positions and velocities are synchronous between calls
+    (records, checks).  Results do not depend on how a run is cut into blocks.
+    """
+    (w_kind, w_mat, w_p0, w_n0, w_p, w_n, w_r, w_len, w_vfirst, verts0, verts, verts_ref, tris, tri_wall,
+     moving, w_active, w_rot, w_tr, w_r0, w_t0, tmp) = W
+    mv_kind, mv_vel, mv_apt, mv_axis, mv_omega, mv_rate, mv_t, mv_list = MV
+    fp = P[2]
+    err = P[3]
+    dt = fp[FP_DT]
+    skin = fp[FP_SKIN]
+    n_rebuilds = 0
+    n_bodies = B[0].shape[0]
+    if n_steps <= 0:
+        return step, n_rebuilds, NL
+    ds = _bodies_ser(1, False, 0.5 * dt, True, dt, B, S, BUF, P, NL)
+    for k in range(n_steps):
+        step += 1
+        tau = (step - stage_step0) * dt
+        dw = update_walls(tau, moving, w_kind, w_p0, w_n0, w_p, w_n, w_vfirst, verts0, verts, verts_ref,
+                          mv_kind, mv_vel, mv_apt, mv_axis, mv_rate, mv_t, w_r0, w_t0, w_rot, w_tr, w_active, tmp)
+        if 2.0 * ds > skin or ds + dw > skin:
+            NL = _rebuild_ser(S, W, NL, B[8], n_chunks, fp)
+            n_rebuilds += 1
+        _forces_ser(B, S, W, MV, C, BUF, NL, P)
+        if err[0] != 0 or k == n_steps - 1:
+            _bodies_ser(1, True, 0.5 * dt, False, 0.0, B, S, BUF, P, NL)
+            if err[0] != 0:
+                err[1] = step
+            break
+        ds = _bodies_ser(2, True, 0.5 * dt, True, dt, B, S, BUF, P, NL)
+        if err[0] != 0:
+            err[1] = step + 1
+            break
+    return step, n_rebuilds, NL
+
+
+@njit(cache=True)
+def _rebuild_par(S, W, NL, b_first, n_chunks, fp):
+    """New neighbour lists (sphere pairs, sphere -> wall candidates) with histories carried over."""
+    s_body, s_loc, s_rad, s_mat, s_pos, s_ref = S
+    w_kind, w_p, w_n, w_r, w_len = W[0], W[4], W[5], W[6], W[7]
+    verts, verts_ref, tris, moving = W[10], W[11], W[12], W[14]
+    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk = NL
+    skin = fp[FP_SKIN]
+    rmax = 0.0
+    rmin = 1e300
+    for s in range(s_rad.shape[0]):
+        rmax = max(rmax, s_rad[s])
+        rmin = min(rmin, s_rad[s])
+    cell_min = max(2.0 * rmax + skin, 2.5 * rmin)
+    n_s = s_pos.shape[0]
+    lo, cell, nx, ny, nz = grid_setup(s_pos, cell_min, max(64, 4 * n_s))
+    cs, items = bin_spheres(s_pos, lo, cell, nx, ny, nz)
+    pi, pj, key, seg = build_pairs_par(s_pos, s_rad, s_body, b_first, skin, lo, cell, nx, ny, nz, cs, items,
+                                      p_i.shape[0] + p_i.shape[0] // 4 + 64)
+    h = transfer_history(p_key, p_i, p_j, p_h, key, pi, pj)
+    pch = chunk_bounds(segment_work(seg, pi, pj, s_pos, s_rad), n_chunks) if n_chunks > 1 else chunk_bounds(seg, 1)
+    ms, mt = build_wall_candidates(s_pos, s_rad, skin, w_kind, w_p, w_n, w_r, w_len, moving, verts, tris,
+                                   lo, cell, nx, ny, nz, cs, items)
+    s_ref[:, :] = s_pos
+    verts_ref[:, :] = verts
+    return (pi, pj, key, h, seg, pch, ms, mt, b_chunk)
+
+
+@njit(cache=True)
+def _forces_par(B, S, W, MV, C, BUF, NL, P):
+    b_pos, b_vel, b_q, b_L, b_w, b_mass, b_inertia, b_iso, b_first, b_f, b_t, b_m, b_cmax, b_vp, b_wp = B
+    s_body, s_loc, s_rad, s_mat, s_pos, s_ref = S
+    (w_kind, w_mat, w_p0, w_n0, w_p, w_n, w_r, w_len, w_vfirst, verts0, verts, verts_ref, tris, tri_wall,
+     moving, w_active, w_rot, w_tr, w_r0, w_t0, tmp) = W
+    mv_kind, mv_vel, mv_apt, mv_axis, mv_omega, mv_rate, mv_t, mv_list = MV
+    sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount = C
+    buf_f, buf_t, buf_m, buf_w, wall_f = BUF
+    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk = NL
+    pair_tab, ip, fp, err = P
+    pair_forces_par(p_chunk, p_seg, p_i, p_j, p_h, s_pos, s_rad, s_mat, s_body, b_pos, b_vp, b_wp, b_mass,
+                    pair_tab, ip, fp, buf_f, buf_t, buf_m, err)
+    if w_kind.shape[0] > 0:
+        wall_forces_par(b_chunk, b_first, s_pos, s_rad, s_mat, b_pos, b_vp, b_wp, b_mass,
+                        w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                        mv_vel, mv_omega, mv_apt, w_active,
+                        sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                        pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_w, err)
+    for w in range(wall_f.shape[0]):
+        for k in range(3):
+            v = 0.0
+            for c in range(buf_w.shape[0]):
+                v += buf_w[c, w, k]
+                buf_w[c, w, k] = 0.0
+            wall_f[w, k] = v
+
+
+@njit(cache=True)
+def _bodies_par(n_kick, reduce, h, do_drift, dt, B, S, BUF, P, NL):
+    b_pos, b_vel, b_q, b_L, b_w, b_mass, b_inertia, b_iso, b_first, b_f, b_t, b_m, b_cmax, b_vp, b_wp = B
+    s_body, s_loc, s_rad, s_mat, s_pos, s_ref = S
+    buf_f, buf_t, buf_m, buf_w, wall_f = BUF
+    pair_tab, ip, fp, err = P
+    return bodies_par(NL[8], b_cmax, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_L, b_w, b_mass, b_inertia,
+                      b_iso, b_first, s_loc, s_pos, s_ref, b_f, b_t, b_m, b_vp, b_wp, buf_f, buf_t, buf_m, fp, err)
+
+
+@njit(cache=True)
+def rebuild_par(B, S, W, NL, P, n_chunks):
+    """Neighbour lists for the current state (start of a run or of a stage)."""
+    return _rebuild_par(S, W, NL, B[8], n_chunks, P[2])
+
+
+@njit(cache=True)
+def prime_par(B, S, W, MV, C, BUF, NL, P, n_chunks):
+    """Build the neighbour lists and evaluate the forces of the initial state."""
+    NL = _rebuild_par(S, W, NL, B[8], n_chunks, P[2])
+    _forces_par(B, S, W, MV, C, BUF, NL, P)
+    _bodies_par(1, True, 0.0, False, 0.0, B, S, BUF, P, NL)
+    return NL
+
+
+@njit(cache=True)
+def advance_par(n_steps, step, stage_step0, B, S, W, MV, C, BUF, NL, P, n_chunks):
+    """Advance ``n_steps`` time steps.  Returns ``(step, n_rebuilds, NL)``; stops early with
+    ``P[3][0] != 0`` (error code) when the run diverges.
+
+    Velocity Verlet: the closing half kick of a step and the opening half kick of the next
+    are done in the same pass over the bodies as the next drift; the block starts and ends
+    with a half kick, so that positions and velocities are synchronous between calls
+    (records, checks).  Results do not depend on how a run is cut into blocks.
+    """
+    (w_kind, w_mat, w_p0, w_n0, w_p, w_n, w_r, w_len, w_vfirst, verts0, verts, verts_ref, tris, tri_wall,
+     moving, w_active, w_rot, w_tr, w_r0, w_t0, tmp) = W
+    mv_kind, mv_vel, mv_apt, mv_axis, mv_omega, mv_rate, mv_t, mv_list = MV
+    fp = P[2]
+    err = P[3]
+    dt = fp[FP_DT]
+    skin = fp[FP_SKIN]
+    n_rebuilds = 0
+    n_bodies = B[0].shape[0]
+    if n_steps <= 0:
+        return step, n_rebuilds, NL
+    ds = _bodies_par(1, False, 0.5 * dt, True, dt, B, S, BUF, P, NL)
+    for k in range(n_steps):
+        step += 1
+        tau = (step - stage_step0) * dt
+        dw = update_walls(tau, moving, w_kind, w_p0, w_n0, w_p, w_n, w_vfirst, verts0, verts, verts_ref,
+                          mv_kind, mv_vel, mv_apt, mv_axis, mv_rate, mv_t, w_r0, w_t0, w_rot, w_tr, w_active, tmp)
+        if 2.0 * ds > skin or ds + dw > skin:
+            NL = _rebuild_par(S, W, NL, B[8], n_chunks, fp)
+            n_rebuilds += 1
+        elif step % 128 == 0:
+            # contacts form and break between rebuilds: rebalance the pair chunks
+            pch = chunk_bounds(segment_work(NL[4], NL[0], NL[1], S[4], S[2]), n_chunks)
+            NL = (NL[0], NL[1], NL[2], NL[3], NL[4], pch, NL[6], NL[7], NL[8])
+        _forces_par(B, S, W, MV, C, BUF, NL, P)
+        if err[0] != 0 or k == n_steps - 1:
+            _bodies_par(1, True, 0.5 * dt, False, 0.0, B, S, BUF, P, NL)
+            if err[0] != 0:
+                err[1] = step
+            break
+        ds = _bodies_par(2, True, 0.5 * dt, True, dt, B, S, BUF, P, NL)
+        if err[0] != 0:
+            err[1] = step + 1
+            break
+    return step, n_rebuilds, NL
+
+
+# --------------------------------------------------------------------------------------
+# the backend
+# --------------------------------------------------------------------------------------
+
+
+class NumbaBackend:
+    """Built-in DEM engine (Hertz-Mindlin no slip, EDEM rolling friction, multi-sphere bodies).
+
+    Parameters
+    ----------
+    threads : int, optional
+        Numba threads (``numba.set_num_threads``); default all.  One thread runs the serial
+        kernels (no threading overhead); so do scenes of fewer than 600 spheres.
+    rolling_arm : {"com_distance", "perpendicular"}
+        Lever arm ``R_i`` of the rolling torque: distance from the contact point to the body's
+        centre of mass (EDEM, BRIEF §2), or that distance measured perpendicular to the body's
+        angular velocity (the cylinder radius for a straw rolling about its axis).
+    neighbour_skin_fraction : float
+        Verlet skin as a fraction of the smallest sphere diameter.
+    progress_min_seconds : float
+        Show a progress bar (stderr is a terminal) only for runs expected to take longer, s.
+    clamp_normal_force : bool
+        Clamp the total normal force at >= 0; off by default because the clamp raises the
+        rebound above the input restitution (module docstring).
+    """
+
+    name = "numba"
+
+    def __init__(self, threads: int | None = None, rolling_arm: str = "com_distance",
+                 neighbour_skin_fraction: float = 0.3, progress_min_seconds: float = 3.0,
+                 clamp_normal_force: bool = False):
+        self.threads = threads
+        self.rolling_arm = rolling_arm
+        self.neighbour_skin_fraction = neighbour_skin_fraction
+        self.progress_min_seconds = progress_min_seconds
+        self.clamp_normal_force = clamp_normal_force
+
+    def version(self) -> str:
+        return f"numba-engine {KERNEL_VERSION} (numba {numba.__version__})"
+
+    def available(self) -> bool:
+        return True
+
+    def __repr__(self) -> str:
+        return (f"NumbaBackend(threads={self.threads!r}, rolling_arm={self.rolling_arm!r}, "
+                f"neighbour_skin_fraction={self.neighbour_skin_fraction!r})")
+
+    # ---------------------------------------------------------------------------------
+    def _validate(self) -> None:
+        if self.threads is not None and (isinstance(self.threads, bool) or not isinstance(self.threads, int)
+                                         or self.threads < 1):
+            raise SceneError(f"The 'threads' parameter of NumbaBackend must be an int >= 1 or None. "
+                             f"Got {self.threads!r} instead.")
+        if self.rolling_arm not in ("com_distance", "perpendicular"):
+            raise SceneError(f"The 'rolling_arm' parameter of NumbaBackend must be 'com_distance' or "
+                             f"'perpendicular'. Got {self.rolling_arm!r} instead.")
+        if not (isinstance(self.neighbour_skin_fraction, (int, float)) and 0 < self.neighbour_skin_fraction <= 5):
+            raise SceneError(f"The 'neighbour_skin_fraction' parameter of NumbaBackend must be a float in (0, 5]. "
+                             f"Got {self.neighbour_skin_fraction!r} instead.")
+
+    def run(self, scene: Scene, *, progress: bool | None = None) -> RunResult:
+        """Run ``scene``; see :class:`backends.base.Backend`."""
+        self._validate()
+        scene.validate()
+        t_wall0 = time.perf_counter()
+        n_max = numba.config.NUMBA_NUM_THREADS
+        threads = n_max if self.threads is None else min(self.threads, n_max)
+        numba.set_num_threads(threads)
+        from ..insertion import realize_bodies
+
+        bodies = realize_bodies(scene)
+        st = _pack(scene, bodies, self, threads)
+        run = _Run(scene, bodies, st, self, progress)
+        result = run.execute()
+        result.diagnostics.wall_time_s = time.perf_counter() - t_wall0
+        return result
+
+
+# --------------------------------------------------------------------------------------
+# packing
+# --------------------------------------------------------------------------------------
+
+
+class _State:
+    pass
+
+
+def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
+    st = _State()
+    mats = sorted(scene.materials)
+    mat_id = {m: k for k, m in enumerate(mats)}
+    n_m = len(mats)
+    pair_tab = np.full((n_m, n_m, 6), np.nan)
+    for a in mats:
+        for b in mats:
+            key = (a, b) if a <= b else (b, a)
+            if key not in scene.contacts:
+                continue
+            cp = scene.contacts[key]
+            ma, mb = scene.materials[a], scene.materials[b]
+            e_star, g_star = effective_moduli(ma.poisson, ma.youngs_modulus_pa, mb.poisson, mb.youngs_modulus_pa)
+            pair_tab[mat_id[a], mat_id[b]] = (e_star, g_star, beta_from_restitution(cp.restitution),
+                                              cp.static_friction, cp.rolling_friction, math.sqrt(4 * g_star / e_star))
+    # bodies and spheres
+    n_b = len(bodies)
+    b_pos = np.zeros((n_b, 3)); b_vel = np.zeros((n_b, 3)); b_q = np.zeros((n_b, 4))
+    b_L = np.zeros((n_b, 3)); b_w = np.zeros((n_b, 3)); b_mass = np.zeros(n_b); b_inertia = np.zeros((n_b, 3))
+    b_iso = np.zeros(n_b, np.int8); b_first = np.zeros(n_b + 1, np.int64)
+    s_loc, s_rad, s_mat, s_body = [], [], [], []
+    for k, body in enumerate(bodies):
+        t = scene.templates[body.template]
+        q = np.asarray(body.quaternion, float)
+        nq = np.linalg.norm(q)
+        if not (np.all(np.isfinite(q)) and nq > 0):
+            raise SceneError(f"Body {k}: the quaternion must be finite and non-zero. Got {body.quaternion!r}.")
+        q = q / nq
+        b_pos[k] = body.position_m
+        b_vel[k] = body.velocity_m_s
+        b_q[k] = q
+        b_mass[k] = t.mass_kg
+        b_inertia[k] = t.inertia_kg_m2
+        # 0 general body, 1 isotropic inertia, 2 one sphere at the centre of mass
+        iso = bool(np.ptp(t.inertia_kg_m2) <= 1e-12 * t.inertia_kg_m2.max())
+        b_iso[k] = 2 if (iso and t.n_spheres == 1 and not np.any(t.centres_m)) else int(iso)
+        rot = quaternion_to_matrix(q)
+        w = np.asarray(body.angular_velocity_rad_s, float)
+        b_L[k] = rot @ (t.inertia_kg_m2 * (rot.T @ w))
+        b_w[k] = w
+        b_first[k + 1] = b_first[k] + t.n_spheres
+        s_loc.append(t.centres_m)
+        s_rad.append(t.radii_m)
+        s_mat.append(np.full(t.n_spheres, mat_id[t.material], np.int64))
+        s_body.append(np.full(t.n_spheres, k, np.int64))
+    n_s = int(b_first[-1])
+    s_loc = np.vstack(s_loc) if n_s else np.zeros((0, 3))
+    s_rad = np.concatenate(s_rad) if n_s else np.zeros(0)
+    s_mat = np.concatenate(s_mat) if n_s else np.zeros(0, np.int64)
+    s_body = np.concatenate(s_body) if n_s else np.zeros(0, np.int64)
+    s_pos = np.zeros((n_s, 3))
+    for k in range(n_b):
+        rot = quaternion_to_matrix(b_q[k])
+        sl = slice(b_first[k], b_first[k + 1])
+        s_pos[sl] = b_pos[k] + s_loc[sl] @ rot.T
+    s_ref = s_pos.copy()
+    # walls
+    n_w = len(scene.walls)
+    w_kind = np.zeros(n_w, np.int64); w_mat = np.zeros(n_w, np.int64)
+    w_p0 = np.zeros((n_w, 3)); w_n0 = np.zeros((n_w, 3)); w_r = np.zeros(n_w); w_len = np.zeros(n_w)
+    w_vfirst = np.zeros(n_w + 1, np.int64)
+    verts0, tris, tri_wall = [], [], []
+    for k, wall in enumerate(scene.walls):
+        w_mat[k] = mat_id[wall.material]
+        nv = 0
+        if isinstance(wall, PlaneWall):
+            n = np.asarray(wall.normal, float)
+            if not np.linalg.norm(n) > 0:
+                raise SceneError(f"Wall {wall.name!r}: the normal must be non-zero.")
+            w_kind[k] = 0
+            w_p0[k] = wall.point_m
+            w_n0[k] = n / np.linalg.norm(n)
+        elif isinstance(wall, CylinderWall):
+            a = np.asarray(wall.axis, float)
+            if not (np.linalg.norm(a) > 0 and wall.radius_m > 0 and wall.length_m > 0):
+                raise SceneError(f"Wall {wall.name!r}: a cylinder needs a non-zero axis, radius and length.")
+            w_kind[k] = 1
+            w_p0[k] = wall.base_m
+            w_n0[k] = a / np.linalg.norm(a)
+            w_r[k] = wall.radius_m
+            w_len[k] = wall.length_m
+        elif isinstance(wall, (RectangleWall, MeshWall)):
+            mesh = wall.to_mesh()
+            w_kind[k] = 2
+            off = sum(len(v) for v in verts0)
+            verts0.append(mesh.vertices_m)
+            tris.append(mesh.triangles + off)
+            tri_wall.append(np.full(len(mesh.triangles), k, np.int64))
+            nv = len(mesh.vertices_m)
+        else:
+            raise SceneError(f"Wall {getattr(wall, 'name', wall)!r}: unknown wall kind {type(wall).__name__}.")
+        w_vfirst[k + 1] = w_vfirst[k] + nv
+    verts0 = np.vstack(verts0) if verts0 else np.zeros((0, 3))
+    tris = np.vstack(tris).astype(np.int64) if tris else np.zeros((0, 3), np.int64)
+    tri_wall = np.concatenate(tri_wall) if tri_wall else np.zeros(0, np.int64)
+    st.W = [w_kind, w_mat, w_p0, w_n0, w_p0.copy(), w_n0.copy(), w_r, w_len, w_vfirst, verts0, verts0.copy(),
+            verts0.copy(), tris, tri_wall, np.zeros(n_w, np.bool_), np.zeros(n_w, np.bool_),
+            np.tile(np.eye(3), (n_w, 1, 1)), np.zeros((n_w, 3)), np.tile(np.eye(3), (n_w, 1, 1)),
+            np.zeros((n_w, 3)), np.zeros((3, 3))]
+    # motions (filled per stage)
+    st.MV = [np.zeros(n_w, np.int64), np.zeros((n_w, 3)), np.zeros((n_w, 3)), np.zeros((n_w, 3)),
+             np.zeros((n_w, 3)), np.zeros(n_w), np.zeros((n_w, 2)), np.zeros(0, np.int64)]
+    parallel = threads > 1 and n_s >= PARALLEL_MIN_SPHERES
+    n_chunks = threads if parallel else 1
+    st.par = parallel
+    st.n_chunks = n_chunks
+    st.threads = threads
+    b_f = np.zeros((n_b, 3)); b_t = np.zeros((n_b, 3)); b_m = np.zeros(n_b)
+    st.B = (b_pos, b_vel, b_q, b_L, b_w, b_mass, b_inertia, b_iso, b_first, b_f, b_t, b_m, np.zeros(n_chunks),
+            b_vel.copy(), b_w.copy())
+    st.S = (s_body, s_loc, s_rad, s_mat, s_pos, s_ref)
+    st.C = (np.full((n_s, MAXC), -1, np.int64), np.zeros((n_s, MAXC, 3)), np.zeros((n_s, MAXC, 3)),
+            np.zeros((n_s, MAXC), np.int64), np.zeros((n_s, MAXC, 3)), np.zeros((n_s, MAXC)),
+            np.zeros((n_s, MAXC, 3)), np.zeros((n_s, MAXC), np.bool_), np.zeros((n_s, MAXC), np.int64),
+            np.zeros(n_s, np.int64), np.zeros((n_chunks, max(n_w, 1)), np.int64))
+    if n_chunks == 1:  # serial: the force buffers are the body force arrays themselves
+        bufs = (b_f.reshape(1, n_b, 3), b_t.reshape(1, n_b, 3), b_m.reshape(1, n_b))
+    else:
+        bufs = (np.zeros((n_chunks, n_b, 3)), np.zeros((n_chunks, n_b, 3)), np.zeros((n_chunks, n_b)))
+    st.BUF = bufs + (np.zeros((n_chunks, n_w, 3)), np.zeros((n_w, 3)))
+    b_chunk = chunk_bounds(b_first, n_chunks)
+    z = np.zeros(0, np.int64)
+    st.NL = (z, z.copy(), z.copy(), np.zeros((0, 3)), np.zeros(1, np.int64), np.zeros(n_chunks + 1, np.int64),
+             np.zeros(n_s + 1, np.int64), z.copy(), b_chunk)
+    rmin = float(s_rad.min()) if n_s else 1.0
+    fp = np.zeros(12)
+    fp[FP_DT] = scene.resolved_timestep_s()
+    fp[FP_MAXOV] = scene.max_overlap_fraction
+    fp[FP_GX:FP_GX + 3] = scene.gravity_m_s2
+    fp[FP_DOM_LO:FP_DOM_LO + 3] = scene.domain_lo_m
+    fp[FP_DOM_HI:FP_DOM_HI + 3] = scene.domain_hi_m
+    fp[FP_SKIN] = backend.neighbour_skin_fraction * 2.0 * rmin
+    ip = np.array([0 if backend.rolling_arm == "com_distance" else 1, int(bool(backend.clamp_normal_force))],
+                  np.int64)
+    st.P = (pair_tab, ip, fp, np.zeros(4, np.int64))
+    st.n_b, st.n_s, st.n_w = n_b, n_s, n_w
+    st.mats = mats
+    return st
+
+
+# --------------------------------------------------------------------------------------
+# the run: stages, records, checks
+# --------------------------------------------------------------------------------------
+
+
+class _Run:
+    def __init__(self, scene: Scene, bodies, st: _State, backend: NumbaBackend, progress):
+        self.scene, self.bodies, self.st, self.backend = scene, bodies, st, backend
+        self.progress = progress
+        self.dt = float(st.P[2][FP_DT])
+        self.step = 0
+        self.frames = []  # (t, pos, quat, vel, omega, wall forces)
+        self.energy = []
+        self.n_rebuilds = 0
+        self.vtk = None
+        self.vtk_index = 0
+        self._wall_meshes = None
+        self._vtk_last_step = -1
+
+    # -- helpers ---------------------------------------------------------------------
+    def kinetic_energy(self) -> float:
+        b_pos, b_vel, b_q, b_L, b_w, b_mass = self.st.B[:6]
+        return float(0.5 * np.sum(b_mass * np.sum(b_vel * b_vel, 1)) + 0.5 * np.sum(b_w * b_L))
+
+    def record_frame(self) -> None:
+        b_pos, b_vel, b_q, b_L, b_w = self.st.B[:5]
+        t = self.step * self.dt
+        if self.frames and self.frames[-1][0] == t:
+            return
+        self.frames.append((t, b_pos.copy(), b_q.copy(), b_vel.copy(), b_w.copy(), self.st.BUF[4].copy()))
+        if self.scene.record.kinetic_energy:
+            self.energy.append((t, self.kinetic_energy()))
+
+    def write_vtk(self) -> None:
+        if self.vtk is None:
+            return
+        b_pos, b_vel = self.st.B[0], self.st.B[1]
+        s_body, s_rad, s_pos = self.st.S[0], self.st.S[2], self.st.S[4]
+        meshes = []
+        w_rot, w_tr = self.st.W[16], self.st.W[17]
+        verts, w_vfirst, tris = self.st.W[10], self.st.W[8], self.st.W[12]
+        for k, wall in enumerate(self.scene.walls):
+            if self.st.W[0][k] == 2:
+                v = verts[w_vfirst[k]:w_vfirst[k + 1]]
+                m = wall.to_mesh()
+                meshes.append((wall.name, v.copy(), m.triangles))
+            else:
+                m = self._wall_meshes[k]
+                meshes.append((wall.name, m.vertices_m @ w_rot[k].T + w_tr[k], m.triangles))
+        self.vtk.write(self.vtk_index, self.step * self.dt, s_pos.copy(), s_rad, s_body, b_vel.copy(), meshes)
+        self.vtk_index += 1
+        self._vtk_last_step = self.step
+
+    def set_stage(self, stage) -> None:
+        st = self.st
+        mv_kind, mv_vel, mv_apt, mv_axis, mv_omega, mv_rate, mv_t, _ = st.MV
+        w_rot, w_tr, w_r0, w_t0, moving = st.W[16], st.W[17], st.W[18], st.W[19], st.W[14]
+        w_r0[:] = w_rot
+        w_t0[:] = w_tr
+        for k, wall in enumerate(self.scene.walls):
+            m = stage.motions.get(wall.name)
+            mv_kind[k] = 0
+            mv_vel[k] = 0.0
+            mv_omega[k] = 0.0
+            mv_apt[k] = 0.0
+            mv_axis[k] = (1.0, 0.0, 0.0)
+            mv_rate[k] = 0.0
+            mv_t[k] = (0.0, math.inf)
+            if m is None or m.kind == "fixed":
+                moving[k] = False
+                continue
+            moving[k] = True
+            mv_t[k] = (m.start_s, m.stop_s)
+            if m.kind == "translate":
+                mv_kind[k] = 1
+                mv_vel[k] = m.velocity_m_s
+            else:
+                a = np.asarray(m.axis_direction, float)
+                a = a / np.linalg.norm(a)
+                mv_kind[k] = 2
+                mv_axis[k] = a
+                mv_apt[k] = m.axis_point_m
+                mv_rate[k] = m.rate_rad_s
+                mv_omega[k] = m.rate_rad_s * a
+        # planes and cylinders that move are checked against every sphere at every step; the
+        # others through the neighbour lists
+        st.MV[7] = np.array([k for k in range(st.n_w) if moving[k] and st.W[0][k] != 2], np.int64)
+
+    def end_stage_pose(self, tau: float) -> None:
+        """Walls stand where the stage's motions left them (already so in w_rot/w_tr)."""
+        st = self.st
+        MV = st.MV
+        W = st.W
+        for k in range(st.n_w):
+            if W[14][k]:
+                wall_pose(k, tau, MV[0], MV[1], MV[2], MV[3], MV[5], MV[6], W[18], W[19], W[16], W[17], W[20])
+
+    def diverged(self) -> None:
+        err = self.st.P[3]
+        code, step = int(err[0]), int(err[1])
+        cause = _CAUSES.get(code, "nan")
+        t = step * self.dt
+        what = {"nan": "a position or velocity became NaN",
+                "left_domain": f"body {int(err[2])} left the domain "
+                               f"[{self.scene.domain_lo_m}, {self.scene.domain_hi_m}]",
+                "overlap": f"an overlap exceeded {self.scene.max_overlap_fraction:g} of the smaller radius"}[cause]
+        raise SimulationDiverged(
+            f"The DEM run diverged at step {step} (t = {t:.6g} s): {what}. The time step is {self.dt:.3g} s "
+            f"(rayleigh_fraction {self.scene.rayleigh_fraction:g}); try a smaller time step "
+            f"(Scene.timestep_s or a smaller Scene.rayleigh_fraction).",
+            cause=cause, step=step, time_s=t)
+
+    # -- main loop -------------------------------------------------------------------
+    def execute(self) -> RunResult:
+        scene, st = self.scene, self.st
+        rec = scene.record
+        dt = self.dt
+        total_steps = sum(max(1, int(math.ceil(s.duration_s / dt - 1e-9))) for s in scene.stages)
+        if rec.vtk_dir:
+            from ..geometry import wall_to_mesh
+            from ..vtk import VtkSeriesWriter
+
+            self.vtk = VtkSeriesWriter(rec.vtk_dir, scene)
+            size = float(np.max(np.subtract(scene.domain_hi_m, scene.domain_lo_m)))
+            self._wall_meshes = [None if isinstance(w, (MeshWall, RectangleWall)) else wall_to_mesh(w, size_m=size)
+                                 for w in scene.walls]
+        vtk_interval = rec.vtk_interval_s or rec.interval_s
+        self.set_stage(scene.stages[0])
+        prime = prime_par if st.par else prime_ser
+        advance = advance_par if st.par else advance_ser
+        rebuild = rebuild_par if st.par else rebuild_ser
+        st.NL = prime(st.B, st.S, tuple(st.W), tuple(st.MV), st.C, st.BUF, st.NL, st.P, st.n_chunks)
+        if st.P[3][0] != 0:
+            st.P[3][1] = 0
+            self.diverged()
+        self.record_frame()
+        self.write_vtk()
+        n_frame = 1
+        n_vtk = 1
+        next_frame = (int(math.ceil(rec.interval_s / dt - 1e-9)) if rec.interval_s else None)
+        next_vtk = (int(math.ceil(vtk_interval / dt - 1e-9)) if (self.vtk and vtk_interval) else None)
+        stage_end_s = []
+        at_rest = False
+        bar = None
+        show = self.progress
+        if show is None:
+            show = bool(getattr(sys.stderr, "isatty", lambda: False)())
+        t_start = time.perf_counter()
+        steps_per_call = 64
+        for si, stage in enumerate(scene.stages):
+            if si > 0:
+                self.set_stage(stage)
+                st.NL = rebuild(st.B, st.S, tuple(st.W), st.NL, st.P, st.n_chunks)
+            stage_step0 = self.step
+            n_stage = max(1, int(math.ceil(stage.duration_s / dt - 1e-9)))
+            stop = stage.stop
+            check_every = max(1, int(round(stop.check_interval_s / dt))) if stop else None
+            next_check = stage_step0 + check_every if stop else None
+            ended_by_rest = False
+            W, MV = tuple(st.W), tuple(st.MV)
+            while self.step < stage_step0 + n_stage:
+                target = stage_step0 + n_stage
+                for ev in (next_frame, next_vtk, next_check):
+                    if ev is not None and ev > self.step:
+                        target = min(target, ev)
+                target = min(target, self.step + steps_per_call)
+                t0 = time.perf_counter()
+                step, nreb, st.NL = advance(target - self.step, self.step, stage_step0, st.B, st.S, W, MV,
+                                            st.C, st.BUF, st.NL, st.P, st.n_chunks)
+                el = time.perf_counter() - t0
+                n_done = step - self.step
+                self.step = step
+                self.n_rebuilds += nreb
+                if st.P[3][0] != 0:
+                    if bar is not None:
+                        bar.close()
+                    self.diverged()
+                # adapt the block size: ~0.25 s of work per call
+                per_step = el / max(n_done, 1)
+                steps_per_call = int(min(max(0.25 / max(per_step, 1e-9), 16), 1_000_000))
+                if bar is None and show is not False and self.progress is not False:
+                    expected = (time.perf_counter() - t_start) / max(self.step, 1) * total_steps
+                    if self.progress is True or expected > self.backend.progress_min_seconds:
+                        from tqdm import tqdm
+
+                        bar = tqdm(total=total_steps, initial=self.step, unit="step", file=sys.stderr,
+                                   desc=f"numba {st.n_s} spheres", leave=False)
+                if bar is not None:
+                    bar.update(n_done)
+                if next_frame is not None and self.step >= next_frame:
+                    self.record_frame()
+                    n_frame += 1
+                    next_frame = int(math.ceil(n_frame * rec.interval_s / dt - 1e-9))
+                if next_vtk is not None and self.step >= next_vtk:
+                    self.write_vtk()
+                    n_vtk += 1
+                    next_vtk = int(math.ceil(n_vtk * vtk_interval / dt - 1e-9))
+                if next_check is not None and self.step >= next_check:
+                    ke = self.kinetic_energy()
+                    if rec.kinetic_energy:
+                        self.energy.append((self.step * dt, ke))
+                    if (self.step - stage_step0) * dt >= stop.min_time_s - 1e-12 and ke < stop.kinetic_energy_j:
+                        ended_by_rest = True
+                        break
+                    next_check += check_every
+            self.end_stage_pose((self.step - stage_step0) * dt)
+            stage_end_s.append(self.step * dt)
+            if si == len(scene.stages) - 1:
+                if stop is not None:
+                    at_rest = ended_by_rest
+                else:
+                    at_rest = self.kinetic_energy() < 1e-9 * max(st.n_b, 1)
+        if bar is not None:
+            bar.close()
+        self.record_frame()
+        if self.vtk is not None:
+            if self._vtk_last_step != self.step:
+                self.write_vtk()
+            self.vtk.close()
+        return self.result(stage_end_s, at_rest)
+
+    def result(self, stage_end_s, at_rest) -> RunResult:
+        st, scene = self.st, self.scene
+        fr = self.frames
+        times = np.array([f[0] for f in fr])
+        wall_forces = {}
+        if scene.record.wall_forces:
+            for k, w in enumerate(scene.walls):
+                wall_forces[w.name] = np.array([f[5][k] for f in fr]).reshape(len(fr), 3)
+        en = sorted(dict(self.energy).items())
+        diag = RunDiagnostics(
+            backend="numba", backend_version=self.backend.version(), steps=self.step,
+            simulated_time_s=self.step * self.dt, wall_time_s=0.0, timestep_s=self.dt, at_rest=bool(at_rest),
+            stage_end_s=stage_end_s, n_bodies=st.n_b, n_spheres=st.n_s,
+            extra={"threads": st.threads, "parallel_kernels": st.par, "neighbour_rebuilds": self.n_rebuilds,
+                   "skin_m": float(st.P[2][FP_SKIN]), "rolling_arm": self.backend.rolling_arm,
+                   "clamp_normal_force": self.backend.clamp_normal_force, "kernel_version": KERNEL_VERSION})
+        return RunResult(
+            body_templates=[b.template for b in self.bodies], times_s=times,
+            positions_m=np.array([f[1] for f in fr]).reshape(len(fr), st.n_b, 3),
+            quaternions=np.array([f[2] for f in fr]).reshape(len(fr), st.n_b, 4),
+            velocities_m_s=np.array([f[3] for f in fr]).reshape(len(fr), st.n_b, 3),
+            angular_velocities_rad_s=np.array([f[4] for f in fr]).reshape(len(fr), st.n_b, 3),
+            wall_forces_n=wall_forces,
+            energy_times_s=np.array([e[0] for e in en]), kinetic_energy_j=np.array([e[1] for e in en]),
+            diagnostics=diag)

@@ -1,0 +1,293 @@
+"""Time integration of rigid multi-sphere bodies and kinematic walls.
+
+Velocity Verlet (kick-drift-kick) for translation; for rotation the world angular momentum
+``L`` is kicked by the torque and the orientation advanced at fixed ``L`` by the symplectic
+free-rotor splitting of :func:`.kernels.free_rotation` (Euler's equations in the body frame,
+gyroscopic term included, exactly conserving ``L`` of a free body).
+
+Rolling friction (constant directional torque) is applied inside each kick as an
+impulse ``-min(M, M_stop) h w_hat`` where ``M = sum mu_r F_n R_i`` over the body's contacts
+and ``M_stop`` is the torque that would just stop the rotation about ``w_hat`` within the
+kick: it never starts a body at rest turning, never reverses a rotation, and so does not
+make a slowly rolling body oscillate.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .kernels import free_rotation, omega_world, quat_rotate, quat_rotate_inv, spherical_rotation
+
+# fp indices used here (see engine.FP_*)
+FP_DT = 0
+FP_GX = 2
+FP_DOM_LO = 5
+FP_DOM_HI = 8
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def rolling_impulse(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz, m_roll, h, iso):
+    """Apply the rolling-friction impulse ``-min(M, M_stop) h w_hat`` to the angular momentum.
+
+    ``M_stop = |w| / (h w_hat . I^-1 w_hat)`` just stops the rotation about ``w_hat``.
+    ``iso`` (isotropic inertia) skips the frame rotations.  Returns the new ``(L, omega)``
+    (world).
+    """
+    if iso:
+        wx = lx / ix; wy = ly / ix; wz = lz / ix
+    else:
+        wx, wy, wz = omega_world(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz)
+    if m_roll > 0.0 and h > 0.0:
+        wn = math.sqrt(wx * wx + wy * wy + wz * wz)
+        if wn > 0.0:
+            ux = wx / wn; uy = wy / wn; uz = wz / wn
+            if iso:
+                a = 1.0 / ix
+            else:
+                bx, by, bz = quat_rotate_inv(qw, qx, qy, qz, ux, uy, uz)
+                a = bx * bx / ix + by * by / iy + bz * bz / iz
+            m_stop = wn / (h * a)
+            if m_roll > m_stop:
+                m_roll = m_stop
+            lx -= m_roll * h * ux; ly -= m_roll * h * uy; lz -= m_roll * h * uz
+            if iso:
+                wx = lx / ix; wy = ly / ix; wz = lz / ix
+            else:
+                wx, wy, wz = omega_world(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz)
+    return lx, ly, lz, wx, wy, wz
+
+
+@njit(cache=True, error_model="numpy")
+def _bodies_range(lo, hi, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_L, b_w, b_mass, b_inertia, b_iso, b_first,
+                  s_loc, s_pos, s_ref, b_f, b_t, b_m, b_vp, b_wp, buf_f, buf_t, buf_m, fp, err):
+    """``n_kick`` kicks (``v += h F/m + h g``, ``L += h T``, rolling impulse; 2 = the closing
+    half kick of a step and the opening one of the next) and/or a drift (positions,
+    orientations, predicted velocities, sphere centres) of bodies lo..hi-1.  Two half kicks are
+    done one after the other, never merged into one, so that the result does not depend on
+    how the run is cut into blocks (the rolling limiter is not linear in h).
+
+    With one force buffer (``buf_f.shape[0] == 1``) the buffer *is* ``b_f`` (serial runs):
+    the drift clears the forces after using them for the prediction.  With several buffers
+    a kick with ``reduce`` (the first after a force evaluation) sums them into ``b_f`` and
+    clears them; a kick without uses ``b_f`` as stored.  Returns the largest sphere displacement
+    since the last neighbour build (m).
+    """
+    n_c = buf_f.shape[0]
+    alias = n_c == 1
+    gkx = h * fp[FP_GX]; gky = h * fp[FP_GX + 1]; gkz = h * fp[FP_GX + 2]
+    hd = 0.5 * dt
+    gdx = hd * fp[FP_GX]; gdy = hd * fp[FP_GX + 1]; gdz = hd * fp[FP_GX + 2]
+    dmax = 0.0
+    for b in range(lo, hi):
+        kind = b_iso[b]
+        iso = kind != 0
+        if n_kick > 0:
+            if reduce and not alias:
+                fx = 0.0; fy = 0.0; fz = 0.0; tx = 0.0; ty = 0.0; tz = 0.0; m = 0.0
+                for c in range(n_c):
+                    fx += buf_f[c, b, 0]; fy += buf_f[c, b, 1]; fz += buf_f[c, b, 2]
+                    tx += buf_t[c, b, 0]; ty += buf_t[c, b, 1]; tz += buf_t[c, b, 2]
+                    m += buf_m[c, b]
+                    buf_f[c, b, 0] = 0.0; buf_f[c, b, 1] = 0.0; buf_f[c, b, 2] = 0.0
+                    buf_t[c, b, 0] = 0.0; buf_t[c, b, 1] = 0.0; buf_t[c, b, 2] = 0.0
+                    buf_m[c, b] = 0.0
+                b_f[b, 0] = fx; b_f[b, 1] = fy; b_f[b, 2] = fz
+                b_t[b, 0] = tx; b_t[b, 1] = ty; b_t[b, 2] = tz
+                b_m[b] = m
+            else:
+                fx = b_f[b, 0]; fy = b_f[b, 1]; fz = b_f[b, 2]
+                tx = b_t[b, 0]; ty = b_t[b, 1]; tz = b_t[b, 2]
+                m = b_m[b]
+            im = h / b_mass[b]
+            vx = b_vel[b, 0]; vy = b_vel[b, 1]; vz = b_vel[b, 2]
+            lx = b_L[b, 0]; ly = b_L[b, 1]; lz = b_L[b, 2]
+            for _ in range(n_kick):
+                vx += im * fx + gkx
+                vy += im * fy + gky
+                vz += im * fz + gkz
+                lx, ly, lz, wx, wy, wz = rolling_impulse(b_q[b, 0], b_q[b, 1], b_q[b, 2], b_q[b, 3],
+                                                         b_inertia[b, 0], b_inertia[b, 1], b_inertia[b, 2],
+                                                         lx + h * tx, ly + h * ty, lz + h * tz, m, h, iso)
+            b_vel[b, 0] = vx; b_vel[b, 1] = vy; b_vel[b, 2] = vz
+            b_L[b, 0] = lx; b_L[b, 1] = ly; b_L[b, 2] = lz
+            b_w[b, 0] = wx; b_w[b, 1] = wy; b_w[b, 2] = wz
+            if not math.isfinite(vx + vy + vz + lx + ly + lz):
+                err[0] = 1
+        if do_drift:
+            px = b_pos[b, 0] + dt * b_vel[b, 0]
+            py = b_pos[b, 1] + dt * b_vel[b, 1]
+            pz = b_pos[b, 2] + dt * b_vel[b, 2]
+            b_pos[b, 0] = px; b_pos[b, 1] = py; b_pos[b, 2] = pz
+            qw = b_q[b, 0]; qx = b_q[b, 1]; qy = b_q[b, 2]; qz = b_q[b, 3]
+            ix = b_inertia[b, 0]; iy = b_inertia[b, 1]; iz = b_inertia[b, 2]
+            lx = b_L[b, 0]; ly = b_L[b, 1]; lz = b_L[b, 2]
+            if iso:
+                wx = b_w[b, 0]; wy = b_w[b, 1]; wz = b_w[b, 2]
+                if wx != 0.0 or wy != 0.0 or wz != 0.0:
+                    qw, qx, qy, qz = spherical_rotation(qw, qx, qy, qz, wx, wy, wz, dt)
+            else:
+                if lx != 0.0 or ly != 0.0 or lz != 0.0:
+                    qw, qx, qy, qz = free_rotation(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz, dt)
+                wx, wy, wz = omega_world(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz)
+                b_w[b, 0] = wx; b_w[b, 1] = wy; b_w[b, 2] = wz
+            b_q[b, 0] = qw; b_q[b, 1] = qx; b_q[b, 2] = qy; b_q[b, 3] = qz
+            # velocities predicted at the end of the step (second-order accurate damping and
+            # friction): v(t+dt) ~ v(t+dt/2) + dt/2 a(t).  The rolling-friction limiter is part
+            # of the prediction: a body held at rest by it is predicted at rest, not turning.
+            im = hd / b_mass[b]
+            b_vp[b, 0] = b_vel[b, 0] + im * b_f[b, 0] + gdx
+            b_vp[b, 1] = b_vel[b, 1] + im * b_f[b, 1] + gdy
+            b_vp[b, 2] = b_vel[b, 2] + im * b_f[b, 2] + gdz
+            tx = b_t[b, 0]; ty = b_t[b, 1]; tz = b_t[b, 2]
+            if tx != 0.0 or ty != 0.0 or tz != 0.0:
+                _, _, _, wx, wy, wz = rolling_impulse(qw, qx, qy, qz, ix, iy, iz, lx + hd * tx, ly + hd * ty,
+                                                      lz + hd * tz, b_m[b], hd, iso)
+            b_wp[b, 0] = wx; b_wp[b, 1] = wy; b_wp[b, 2] = wz
+            if alias:
+                b_f[b, 0] = 0.0; b_f[b, 1] = 0.0; b_f[b, 2] = 0.0
+                b_t[b, 0] = 0.0; b_t[b, 1] = 0.0; b_t[b, 2] = 0.0
+                b_m[b] = 0.0
+            s0 = b_first[b]
+            if kind == 2:  # one sphere at the centre of mass
+                dx = px - s_ref[s0, 0]; dy = py - s_ref[s0, 1]; dz = pz - s_ref[s0, 2]
+                s_pos[s0, 0] = px; s_pos[s0, 1] = py; s_pos[s0, 2] = pz
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 > dmax:
+                    dmax = d2
+            else:
+                for s in range(s0, b_first[b + 1]):
+                    ax, ay, az = quat_rotate(qw, qx, qy, qz, s_loc[s, 0], s_loc[s, 1], s_loc[s, 2])
+                    x = px + ax; y = py + ay; z = pz + az
+                    s_pos[s, 0] = x; s_pos[s, 1] = y; s_pos[s, 2] = z
+                    dx = x - s_ref[s, 0]; dy = y - s_ref[s, 1]; dz = z - s_ref[s, 2]
+                    d2 = dx * dx + dy * dy + dz * dz
+                    if d2 > dmax:
+                        dmax = d2
+            if not math.isfinite(px + py + pz):
+                err[0] = 1
+            elif (px < fp[FP_DOM_LO] or py < fp[FP_DOM_LO + 1] or pz < fp[FP_DOM_LO + 2]
+                  or px > fp[FP_DOM_HI] or py > fp[FP_DOM_HI + 1] or pz > fp[FP_DOM_HI + 2]):
+                if err[0] == 0:
+                    err[0] = 2
+                    err[2] = b
+    return math.sqrt(dmax)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def bodies_par(b_chunk, c_max, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_L, b_w, b_mass, b_inertia, b_iso,
+               b_first, s_loc, s_pos, s_ref, b_f, b_t, b_m, b_vp, b_wp, buf_f, buf_t, buf_m, fp, err):
+    """:func:`_bodies_range` over the body chunks in parallel; returns the largest displacement."""
+    nc = b_chunk.shape[0] - 1
+    for c in prange(nc):
+        c_max[c] = _bodies_range(b_chunk[c], b_chunk[c + 1], n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_L, b_w,
+                                 b_mass, b_inertia, b_iso, b_first, s_loc, s_pos, s_ref, b_f, b_t, b_m, b_vp, b_wp,
+                                 buf_f, buf_t, buf_m, fp, err)
+    d = 0.0
+    for c in range(nc):
+        d = max(d, c_max[c])
+    return d
+
+
+@njit(cache=True, error_model="numpy")
+def bodies_ser(b_chunk, c_max, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_L, b_w, b_mass, b_inertia, b_iso,
+               b_first, s_loc, s_pos, s_ref, b_f, b_t, b_m, b_vp, b_wp, buf_f, buf_t, buf_m, fp, err):
+    """Serial :func:`bodies_par`."""
+    return _bodies_range(0, b_pos.shape[0], n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_L, b_w, b_mass,
+                         b_inertia, b_iso, b_first, s_loc, s_pos, s_ref, b_f, b_t, b_m, b_vp, b_wp,
+                         buf_f, buf_t, buf_m, fp, err)
+
+
+@njit(cache=True, error_model="numpy")
+def sphere_positions(b_pos, b_q, b_first, s_loc, s_pos):
+    """World sphere centres from body poses (no displacement bookkeeping)."""
+    for b in range(b_pos.shape[0]):
+        qw = b_q[b, 0]; qx = b_q[b, 1]; qy = b_q[b, 2]; qz = b_q[b, 3]
+        for s in range(b_first[b], b_first[b + 1]):
+            ax, ay, az = quat_rotate(qw, qx, qy, qz, s_loc[s, 0], s_loc[s, 1], s_loc[s, 2])
+            s_pos[s, 0] = b_pos[b, 0] + ax
+            s_pos[s, 1] = b_pos[b, 1] + ay
+            s_pos[s, 2] = b_pos[b, 2] + az
+
+
+# --------------------------------------------------------------------------------------
+# kinematic walls
+# --------------------------------------------------------------------------------------
+
+
+@njit(cache=True, error_model="numpy")
+def _rodrigues(ax, ay, az, th, out):
+    c = math.cos(th)
+    s = math.sin(th)
+    t = 1.0 - c
+    out[0, 0] = c + ax * ax * t; out[0, 1] = ax * ay * t - az * s; out[0, 2] = ax * az * t + ay * s
+    out[1, 0] = ay * ax * t + az * s; out[1, 1] = c + ay * ay * t; out[1, 2] = ay * az * t - ax * s
+    out[2, 0] = az * ax * t - ay * s; out[2, 1] = az * ay * t + ax * s; out[2, 2] = c + az * az * t
+
+
+@njit(cache=True, error_model="numpy")
+def wall_pose(w, tau, mv_kind, mv_vel, mv_apt, mv_axis, mv_rate, mv_t, w_r0, w_t0, w_rot, w_tr, tmp):
+    """Pose ``x = R x0 + t`` of wall w at stage time ``tau``; writes ``w_rot[w], w_tr[w]``.
+
+    Returns whether the motion is active at ``tau`` (``start <= tau < stop``)."""
+    start = mv_t[w, 0]
+    stop = mv_t[w, 1]
+    ta = min(max(tau, start), stop) - start
+    kind = mv_kind[w]
+    for i in range(3):
+        for j in range(3):
+            w_rot[w, i, j] = w_r0[w, i, j]
+        w_tr[w, i] = w_t0[w, i]
+    if kind == 1:
+        for i in range(3):
+            w_tr[w, i] = w_t0[w, i] + mv_vel[w, i] * ta
+    elif kind == 2:
+        _rodrigues(mv_axis[w, 0], mv_axis[w, 1], mv_axis[w, 2], mv_rate[w] * ta, tmp)
+        for i in range(3):
+            for j in range(3):
+                v = 0.0
+                for k in range(3):
+                    v += tmp[i, k] * w_r0[w, k, j]
+                w_rot[w, i, j] = v
+            v = mv_apt[w, i]
+            for k in range(3):
+                v += tmp[i, k] * (w_t0[w, k] - mv_apt[w, k])
+            w_tr[w, i] = v
+    return kind != 0 and start <= tau < stop
+
+
+@njit(cache=True, error_model="numpy")
+def update_walls(tau, moving, w_kind, w_p0, w_n0, w_p, w_n, w_vfirst, verts0, verts, verts_ref,
+                 mv_kind, mv_vel, mv_apt, mv_axis, mv_rate, mv_t, w_r0, w_t0, w_rot, w_tr, w_active, tmp):
+    """Move the walls to stage time ``tau``; returns the largest mesh-vertex displacement since
+    the last neighbour build (m)."""
+    dmax = 0.0
+    for w in range(w_kind.shape[0]):
+        if not moving[w]:
+            w_active[w] = False
+            continue
+        w_active[w] = wall_pose(w, tau, mv_kind, mv_vel, mv_apt, mv_axis, mv_rate, mv_t, w_r0, w_t0,
+                                w_rot, w_tr, tmp)
+        if w_kind[w] == 2:
+            for v in range(w_vfirst[w], w_vfirst[w + 1]):
+                d2 = 0.0
+                for i in range(3):
+                    x = w_tr[w, i]
+                    for k in range(3):
+                        x += w_rot[w, i, k] * verts0[v, k]
+                    verts[v, i] = x
+                    d2 += (x - verts_ref[v, i]) ** 2
+                if d2 > dmax:
+                    dmax = d2
+        else:
+            for i in range(3):
+                x = w_tr[w, i]
+                y = 0.0
+                for k in range(3):
+                    x += w_rot[w, i, k] * w_p0[w, k]
+                    y += w_rot[w, i, k] * w_n0[w, k]
+                w_p[w, i] = x
+                w_n[w, i] = y
+    return math.sqrt(dmax)

@@ -1,0 +1,316 @@
+"""Scalar kernels of the Numba engine: contact law, quaternion algebra, closest points.
+
+Everything here is a module-level ``@njit(cache=True)`` function over scalars or flat
+arrays, with no validation inside (inputs are validated once, in :mod:`.engine`).  The
+contact law follows BRIEF §2 (Hertz-Mindlin, no slip, EDEM's damping):
+
+* ``F_n = 4/3 E* sqrt(R*) delta^1.5 - gamma_n v_n``, ``gamma_n = -2 sqrt(5/6) beta sqrt(S_n m*)``,
+  ``S_n = 2 E* sqrt(R* delta)``, ``beta = ln e / sqrt(ln^2 e + pi^2)``;
+* ``F_t = -S_t delta_t - gamma_t v_t`` with ``S_t = 8 G* sqrt(R* delta)``,
+  ``gamma_t = -2 sqrt(5/6) beta sqrt(S_t m*)``, ``|F_t| <= mu_s max(F_n, 0)``; on reaching the
+  cap the history is rescaled so that the spring alone holds exactly ``mu_s F_n``.
+
+Sign conventions: ``n`` is the unit normal pointing from the partner (sphere j or wall) to
+sphere i, ``v_rel = v_i(contact) - v_j(contact)``, ``v_n = v_rel . n`` (negative while
+approaching); the returned force acts on i.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+SQRT_5_6 = math.sqrt(5.0 / 6.0)
+
+
+# --------------------------------------------------------------------------------------
+# material combinations
+# --------------------------------------------------------------------------------------
+
+
+def effective_moduli(nu_i: float, e_i: float, nu_j: float, e_j: float) -> tuple[float, float]:
+    """Effective Young's and shear moduli ``(E*, G*)`` of a material pair, Pa (BRIEF §2).
+
+    ``1/E* = (1-nu_i^2)/E_i + (1-nu_j^2)/E_j`` and
+    ``1/G* = 2(2-nu_i)(1+nu_i)/E_i + 2(2-nu_j)(1+nu_j)/E_j``.  ``e_j = inf`` is a rigid partner.
+    """
+    inv_e = (1.0 - nu_i**2) / e_i + ((1.0 - nu_j**2) / e_j if math.isfinite(e_j) else 0.0)
+    inv_g = 2.0 * (2.0 - nu_i) * (1.0 + nu_i) / e_i + (
+        2.0 * (2.0 - nu_j) * (1.0 + nu_j) / e_j if math.isfinite(e_j) else 0.0)
+    return 1.0 / inv_e, 1.0 / inv_g
+
+
+@njit(cache=True, error_model="numpy")
+def beta_from_restitution(e):
+    """``beta = ln e / sqrt(ln^2 e + pi^2)`` (0 for e = 1, negative for e < 1)."""
+    if e >= 1.0:
+        return 0.0
+    le = math.log(e)
+    return le / math.sqrt(le * le + math.pi * math.pi)
+
+
+@njit(cache=True, error_model="numpy")
+def hertz_normal_elastic(delta, r_star, e_star):
+    """Elastic Hertz normal force ``4/3 E* sqrt(R*) delta^1.5``, N."""
+    if delta <= 0.0:
+        return 0.0
+    return 4.0 / 3.0 * e_star * math.sqrt(r_star * delta) * delta
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def hertz_mindlin(delta, nx, ny, nz, vx, vy, vz, hx, hy, hz,
+                  r_star, m_star, e_star, g_star, beta, mu_s, dt, clamp, gt_ratio=-1.0):
+    """Hertz-Mindlin (no slip) force of one contact.
+
+    Parameters
+    ----------
+    delta : float
+        Normal overlap, m (> 0).
+    nx, ny, nz : float
+        Unit normal, from the partner to sphere i.
+    vx, vy, vz : float
+        Relative velocity of i with respect to the partner at the contact point, m/s.
+    hx, hy, hz : float
+        Accumulated tangential displacement from the previous step, m.
+    r_star, m_star : float
+        Effective radius (m) and effective mass (kg; already divided by the number of
+        simultaneous contacts of the body pair).
+    e_star, g_star, beta, mu_s : float
+        Effective moduli (Pa), damping ratio ``beta(e)`` and static friction.
+    dt : float
+        Time step, s.
+    clamp : bool
+        Clamp the total normal force at >= 0 (no damping attraction at the end of a contact).
+    gt_ratio : float, optional
+        ``sqrt(4 G* / E*)`` precomputed (saves a square root per contact); computed when < 0.
+
+    Returns
+    -------
+    fx, fy, fz : force on i, N
+    hx, hy, hz : new tangential displacement, m
+    fn_pos : ``max(F_n, 0)``, N, used by friction caps and rolling friction
+    """
+    sq = math.sqrt(r_star * delta)
+    # normal: S_n = 2 E* sqrt(R* delta); gamma_n = -2 sqrt(5/6) beta sqrt(S_n m*)
+    s_n = 2.0 * e_star * sq
+    fn_el = 4.0 / 3.0 * e_star * sq * delta
+    vn = vx * nx + vy * ny + vz * nz
+    gam_n = -2.0 * SQRT_5_6 * beta * math.sqrt(s_n * m_star)
+    fn = fn_el - gam_n * vn
+    fn_pos = fn if fn > 0.0 else 0.0
+    if clamp:
+        fn = fn_pos
+    # tangential: rotate the history into the current tangent plane, keeping its length
+    vtx = vx - vn * nx
+    vty = vy - vn * ny
+    vtz = vz - vn * nz
+    hn = hx * nx + hy * ny + hz * nz
+    if hn != 0.0:
+        h2 = hx * hx + hy * hy + hz * hz
+        hx -= hn * nx
+        hy -= hn * ny
+        hz -= hn * nz
+        h2b = h2 - hn * hn
+        if h2b > 0.0:
+            q = hn * hn / h2b
+            # sqrt(h2 / h2b) = sqrt(1 + q), by its series while q is tiny
+            sc = 1.0 + 0.5 * q if q < 1e-8 else math.sqrt(1.0 + q)
+            hx *= sc
+            hy *= sc
+            hz *= sc
+    hx += vtx * dt
+    hy += vty * dt
+    hz += vtz * dt
+    # S_t = 8 G* sqrt(R* delta) = (4 G* / E*) S_n, so gamma_t = gamma_n sqrt(4 G* / E*)
+    s_t = 8.0 * g_star * sq
+    if gt_ratio < 0.0:
+        gt_ratio = math.sqrt(4.0 * g_star / e_star)
+    gam_t = gam_n * gt_ratio
+    ftx = -s_t * hx - gam_t * vtx
+    fty = -s_t * hy - gam_t * vty
+    ftz = -s_t * hz - gam_t * vtz
+    ft2 = ftx * ftx + fty * fty + ftz * ftz
+    cap = mu_s * fn_pos
+    if ft2 > cap * cap:
+        ft = math.sqrt(ft2)
+        sc = cap / ft
+        ftx *= sc
+        fty *= sc
+        ftz *= sc
+        # the spring alone holds the capped force
+        hx = -ftx / s_t
+        hy = -fty / s_t
+        hz = -ftz / s_t
+    return (fn * nx + ftx, fn * ny + fty, fn * nz + ftz, hx, hy, hz, fn_pos)
+
+
+# --------------------------------------------------------------------------------------
+# quaternions (w, x, y, z), body -> world
+# --------------------------------------------------------------------------------------
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def quat_rotate(qw, qx, qy, qz, vx, vy, vz):
+    """Rotate a body-frame vector to the world frame."""
+    # t = 2 u x v ; v' = v + w t + u x t
+    tx = 2.0 * (qy * vz - qz * vy)
+    ty = 2.0 * (qz * vx - qx * vz)
+    tz = 2.0 * (qx * vy - qy * vx)
+    return (vx + qw * tx + (qy * tz - qz * ty),
+            vy + qw * ty + (qz * tx - qx * tz),
+            vz + qw * tz + (qx * ty - qy * tx))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def quat_rotate_inv(qw, qx, qy, qz, vx, vy, vz):
+    """Rotate a world-frame vector to the body frame."""
+    return quat_rotate(qw, -qx, -qy, -qz, vx, vy, vz)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def quat_mul(aw, ax, ay, az, bw, bx, by, bz):
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def omega_world(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz):
+    """Angular velocity (world) from the world angular momentum and principal inertia."""
+    bx, by, bz = quat_rotate_inv(qw, qx, qy, qz, lx, ly, lz)
+    return quat_rotate(qw, qx, qy, qz, bx / ix, by / iy, bz / iz)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def free_rotation(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz, dt):
+    """Advance the orientation of a free rigid body by ``dt`` at fixed world angular momentum.
+
+    Symplectic splitting of the free rotor (Dullweber, Leimkuhler & McLachlan 1997):
+    exact rotations about the body axes x(dt/2) y(dt/2) z(dt) y(dt/2) x(dt/2).  The world
+    angular momentum is conserved exactly; energy has bounded O(dt^2) error, no drift.
+    """
+    bx, by, bz = quat_rotate_inv(qw, qx, qy, qz, lx, ly, lz)
+    for k in range(5):
+        if k == 0 or k == 4:
+            ax = 0
+            tau = 0.5 * dt
+        elif k == 1 or k == 3:
+            ax = 1
+            tau = 0.5 * dt
+        else:
+            ax = 2
+            tau = dt
+        if ax == 0:
+            phi = tau * bx / ix
+            c = math.cos(phi)
+            s = math.sin(phi)
+            by, bz = c * by + s * bz, -s * by + c * bz
+            qw, qx, qy, qz = quat_mul(qw, qx, qy, qz, math.cos(0.5 * phi), math.sin(0.5 * phi), 0.0, 0.0)
+        elif ax == 1:
+            phi = tau * by / iy
+            c = math.cos(phi)
+            s = math.sin(phi)
+            bz, bx = c * bz + s * bx, -s * bz + c * bx
+            qw, qx, qy, qz = quat_mul(qw, qx, qy, qz, math.cos(0.5 * phi), 0.0, math.sin(0.5 * phi), 0.0)
+        else:
+            phi = tau * bz / iz
+            c = math.cos(phi)
+            s = math.sin(phi)
+            bx, by = c * bx + s * by, -s * bx + c * by
+            qw, qx, qy, qz = quat_mul(qw, qx, qy, qz, math.cos(0.5 * phi), 0.0, 0.0, math.sin(0.5 * phi))
+    nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    return qw / nq, qx / nq, qy / nq, qz / nq
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def spherical_rotation(qw, qx, qy, qz, wx, wy, wz, dt):
+    """Orientation update of a body with isotropic inertia: exact rotation by ``omega dt``."""
+    x2 = 0.25 * dt * dt * (wx * wx + wy * wy + wz * wz)  # (|w| dt / 2)^2
+    if x2 < 1e-4:  # series of cos(x) and sin(x)/x, error < x^6 / 720
+        c = 1.0 - x2 * (0.5 - x2 / 24.0)
+        s = 0.5 * dt * (1.0 - x2 * (1.0 / 6.0 - x2 / 120.0))
+    else:
+        x = math.sqrt(x2)
+        c = math.cos(x)
+        s = 0.5 * dt * math.sin(x) / x
+    rw, rx, ry, rz = quat_mul(c, wx * s, wy * s, wz * s, qw, qx, qy, qz)
+    n2 = rw * rw + rx * rx + ry * ry + rz * rz
+    f = 1.5 - 0.5 * n2 if abs(n2 - 1.0) < 1e-6 else 1.0 / math.sqrt(n2)
+    return rw * f, rx * f, ry * f, rz * f
+
+
+# --------------------------------------------------------------------------------------
+# closest points
+# --------------------------------------------------------------------------------------
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def closest_point_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """Closest point of triangle abc to p (Ericson, Real-Time Collision Detection 5.1.5).
+
+    Returns ``(qx, qy, qz, region)``, region 0 = face interior, 1 = edge, 2 = vertex.
+    """
+    abx = bx - ax; aby = by - ay; abz = bz - az
+    acx = cx - ax; acy = cy - ay; acz = cz - az
+    apx = px - ax; apy = py - ay; apz = pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        return ax, ay, az, 2
+    bpx = px - bx; bpy = py - by; bpz = pz - bz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:
+        return bx, by, bz, 2
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        v = d1 / (d1 - d3)
+        return ax + v * abx, ay + v * aby, az + v * abz, 1
+    cpx = px - cx; cpy = py - cy; cpz = pz - cz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:
+        return cx, cy, cz, 2
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        w = d2 / (d2 - d6)
+        return ax + w * acx, ay + w * acy, az + w * acz, 1
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz), 1
+    denom = 1.0 / (va + vb + vc)
+    v = vb * denom
+    w = vc * denom
+    return ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w, 0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def closest_point_cylinder(px, py, pz, bx, by, bz, ax, ay, az, radius, length):
+    """Closest point of a finite cylindrical surface (no caps) to p.
+
+    Returns ``(qx, qy, qz, ok)``; ``ok`` is False when p lies on the axis (no unique point).
+    """
+    dx = px - bx; dy = py - by; dz = pz - bz
+    s = dx * ax + dy * ay + dz * az
+    rx = dx - s * ax; ry = dy - s * ay; rz = dz - s * az
+    r = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if r == 0.0:
+        return px, py, pz, False
+    if s < 0.0:
+        s = 0.0
+    elif s > length:
+        s = length
+    f = radius / r
+    return bx + s * ax + f * rx, by + s * ay + f * ry, bz + s * az + f * rz, True
+
+
+def rotation_matrix(axis, angle_rad: float) -> np.ndarray:
+    """Right-handed rotation matrix about a unit axis (Rodrigues)."""
+    a = np.asarray(axis, float)
+    a = a / np.linalg.norm(a)
+    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + math.sin(angle_rad) * k + (1 - math.cos(angle_rad)) * (k @ k)
