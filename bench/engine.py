@@ -136,7 +136,8 @@ def worker(kind: str, threads: int, n_spheres: int, steps: int, repeats: int = 3
         rebuilds += nreb
     if st.P[3][0] != 0:
         raise RuntimeError(f"the bench bed diverged (code {st.P[3][0]})")
-    return {"kind": kind, "threads": threads, "n_spheres": st.n_s, "steps": block * repeats,
+    layer = numba.threading_layer() if st.par else "serial"
+    return {"kind": kind, "threads": threads, "n_spheres": st.n_s, "steps": block * repeats, "threading_layer": layer,
             "sphere_steps_per_s": st.n_s * block / best, "dt_s": float(st.P[2][0]),
             "parallel_kernels": st.par, "rebuilds": rebuilds}
 
@@ -240,6 +241,7 @@ def main(argv=None) -> int:
         "neighbour_rebuilds_clumps": rows["clumps_1t"]["rebuilds"],
         "n_spheres_clumps": rows["clumps_1t"]["n_spheres"],
         "steps": steps,
+        "threading_layer": rows["spheres_2t"].get("threading_layer"),
     }
     res["ratio_1t"] = res["numba_1t"] / res["liggghts"] if lig else None
     res["ratio_2t"] = res["numba_2t"] / res["liggghts"] if lig else None
@@ -248,6 +250,7 @@ def main(argv=None) -> int:
         return 0
     print(f"sphere-steps per second ({steps} steps, time step 20 % of the Rayleigh time; neighbour-list "
           f"rebuilds: {res['neighbour_rebuilds']} sphere bed, {res['neighbour_rebuilds_clumps']} clump bed)")
+    print(f"(numba threading layer: {res['threading_layer']}; NUMBA_THREADING_LAYER=omp is faster on an idle machine)")
     print(f"{'scene':<34}{'engine':<22}{'sphere-steps/s':>16}{'vs LIGGGHTS':>13}")
     def line(scene, eng, v, ratio=None):
         r = f"{ratio:.2f}x" if ratio is not None else "-"

@@ -65,7 +65,11 @@ steps:
     test: slope
     options: {start_distance_mm: 100, incline_deg: 30}
     factors:
-      straw-steel.rolling_friction: [0.15, 0.325]
+      # lower bound below the study's 0.15: on the built-in engine the straw loses energy at
+      # the sharp corner between incline and plate, and EDEM's rolling arm (contact point
+      # to centre of mass) is longer than the radius for the outer spheres of the clump, so
+      # mu_r = 0.15 rolls only about 145 mm (< the measured 150.4 mm); see README, "Physics"
+      straw-steel.rolling_friction: [0.08, 0.325]
     design: {type: sweep, levels: 8}
     surrogate: quadratic
     targets:

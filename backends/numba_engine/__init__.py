@@ -8,8 +8,10 @@ not of the kernels it calls from sibling modules, so a stale compiled ``advance`
 survive an edit of :mod:`.forces`.  On import, the package therefore hashes its sources and
 drops its own cache files (``__pycache__/*.nbi``, ``*.nbc``) when the hash changed.
 
-Importing the package also sets numba's threading-layer priority to OpenMP first (unless the
-environment chooses a layer), see :func:`_prefer_openmp`.
+Threads: numba's default threading layer (TBB here) is kept.  On a dedicated machine
+``NUMBA_THREADING_LAYER=omp`` is ~30 % faster on two threads (a parallel launch costs ~3 us
+against ~20 us), but OpenMP's barriers collapse when the cores are oversubscribed (other
+processes, several runs side by side): there use ``NumbaBackend(threads=1)``.
 """
 
 from __future__ import annotations
@@ -44,21 +46,6 @@ def _drop_stale_numba_cache() -> None:
 _drop_stale_numba_cache()
 
 
-def _prefer_openmp() -> None:
-    """Prefer numba's OpenMP threading layer (a parallel launch costs ~3 us there against
-    ~20 us with TBB on the CI machine, and the engine launches three per step), unless the user
-    chose a layer through NUMBA_THREADING_LAYER(_PRIORITY).  Falls back to TBB, then workqueue."""
-    import os
-
-    import numba
-
-    if "NUMBA_THREADING_LAYER" in os.environ or "NUMBA_THREADING_LAYER_PRIORITY" in os.environ:
-        return
-    if getattr(numba.config, "THREADING_LAYER", "default") == "default":
-        numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
-
-
-_prefer_openmp()
 
 from .engine import KERNEL_VERSION, NumbaBackend  # noqa: E402
 

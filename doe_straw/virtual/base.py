@@ -120,9 +120,17 @@ class VirtualTest:
         Option("rayleigh_fraction", 0.2, "time step as a fraction of the Rayleigh time", 0.001, 1.0),
     )
 
+    #: default time step as a fraction of the Rayleigh time; the collision tests resolve the
+    #: impact finer (at 0.2 a straw-steel contact lasts about 7 steps and rebounds 4-6 % low)
+    default_rayleigh_fraction: ClassVar[float] = 0.2
+
     def all_options(self) -> tuple[Option, ...]:
+        import dataclasses
+
         own = {o.name for o in self.options}
-        return tuple(self.options) + tuple(o for o in self.common_options if o.name not in own)
+        common = [dataclasses.replace(o, default=self.default_rayleigh_fraction) if o.name == "rayleigh_fraction" else o
+                  for o in self.common_options if o.name not in own]
+        return tuple(self.options) + tuple(common)
 
     # -- options and parameters ----------------------------------------------------------
     def resolve_options(self, options: dict | None) -> dict:

@@ -74,6 +74,7 @@ class DropTest(VirtualTest):
     )
     fixed = _FRICTIONLESS_WALL
     jitter_axis = "horizontal"
+    default_rayleigh_fraction = 0.05
 
     def build(self, material, params, opts):
         tpl = _particle(material, opts["particle"], opts["n_spheres"])
@@ -113,6 +114,11 @@ def _pipe_scene(material, params, tpl, bodies, walls, duration_s, record_ms, met
     )
 
 
+def _n_facets(arc_deg: float, opts) -> int:
+    """Facets of a pipe floor of ``arc_deg`` degrees at ``pipe_facet_deg`` each (at least 4)."""
+    return max(4, int(math.ceil(arc_deg / opts["pipe_facet_deg"] - 1e-9)))
+
+
 def _pendulum_quarter_period(path_radius_m: float, release_height_m: float) -> float:
     """Time for a frictionless bead on a circle to slide from height H to the bottom, s.
 
@@ -142,10 +148,13 @@ class PipeCollisionTest(VirtualTest):
         Option("pipe_radius_mm", 200.0, "radius of the pipe floor, mm", 50.0, 2000.0),
         Option("pipe_width_mm", 14.0, "inner width of the pipe (along the straw axis), mm", 1.0, 500.0),
         Option("pipe_height_mm", 8.0, "inner radial height of the pipe section, mm", 1.0, 500.0),
+        Option("pipe_facet_deg", 0.25, "angular size of one facet of the pipe floor mesh, deg (see the class notes)",
+               0.01, 5.0),
         Option("n_spheres", 0, "spheres per straw (0: the material default)", 0, 200),
         Option("record_interval_ms", 0.5, "trajectory frame interval, ms", 0.01, 10.0),
     )
     fixed = _FRICTIONLESS_WALL
+    default_rayleigh_fraction = 0.05
 
     def build(self, material, params, opts):
         from backends.geometry import arc_channel_end_wall, arc_channel_mesh
@@ -172,7 +181,7 @@ class PipeCollisionTest(VirtualTest):
         th0 = math.acos(cos0)
         pos = (Rc * math.sin(th0), 0.0, -Rc * cos0)
         pipe = arc_channel_mesh("pipe", material.wall.name, R, 0.0, 90.0, opts["pipe_width_mm"] * 1e-3,
-                                opts["pipe_height_mm"] * 1e-3)
+                                opts["pipe_height_mm"] * 1e-3, n_segments=_n_facets(90.0, opts))
         # the end wall is a wall of its own: its force is recorded separately, and its
         # impact is not mixed with the sliding contacts on the pipe floor
         end = arc_channel_end_wall("end_wall", material.wall.name, R, 0.0, opts["pipe_width_mm"] * 1e-3,
@@ -210,11 +219,14 @@ class PairCollisionTest(VirtualTest):
         Option("pipe_radius_mm", 200.0, "radius of the pipe floor, mm", 50.0, 2000.0),
         Option("pipe_width_mm", 14.0, "inner width of the pipe (along the straw axes), mm", 1.0, 500.0),
         Option("pipe_height_mm", 8.0, "inner radial height of the pipe section, mm", 1.0, 500.0),
+        Option("pipe_facet_deg", 0.25, "angular size of one facet of the pipe floor mesh, deg (see the class notes)",
+               0.01, 5.0),
         Option("n_spheres", 0, "spheres per straw (0: the material default)", 0, 200),
         Option("record_interval_ms", 0.5, "trajectory frame interval, ms", 0.01, 10.0),
     )
     fixed = {"<wall>.static_friction": 0.0, "<wall>.rolling_friction": 0.0,
              "<particle>.static_friction": 0.0, "<particle>.rolling_friction": 0.0}
+    default_rayleigh_fraction = 0.05
 
     def build(self, material, params, opts):
         from backends.geometry import arc_channel_mesh
@@ -229,7 +241,7 @@ class PairCollisionTest(VirtualTest):
         striker = Body("straw", (Rc * math.sin(th0), 0.0, -Rc * cos0), AXIS_Y)
         struck = Body("straw", (0.0, 0.0, -Rc), AXIS_Y)
         pipe = arc_channel_mesh("pipe", material.wall.name, R, -90.0, 90.0, opts["pipe_width_mm"] * 1e-3,
-                                opts["pipe_height_mm"] * 1e-3)
+                                opts["pipe_height_mm"] * 1e-3, n_segments=_n_facets(180.0, opts))
         duration = _pendulum_quarter_period(Rc, H) + 1.3 * _pendulum_quarter_period(Rc, H) + 0.02
         meta = {"pipe_radius_m": R, "path_radius_m": Rc, "path_centre_m": (0.0, 0.0, 0.0),
                 "start_angles_rad": [th0, 0.0], "lowest_z_m": -Rc, "release_height_m": H}
