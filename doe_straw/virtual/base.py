@@ -110,13 +110,14 @@ class VirtualTest:
     options: ClassVar[tuple[Option, ...]] = ()
     fixed: ClassVar[dict] = {}
     #: axis of the repeat jitter: "vertical" for bodies resting on or sliding along a
-    #: surface (a tilt would push them into it), "horizontal" for bodies released in the air
-    jitter_axis: ClassVar[str] = "vertical"
+    #: surface (a tilt would push them into it), "horizontal" for bodies released in the air,
+    #: None for a test whose body is squared to the rig on the bench (no pose jitter)
+    jitter_axis: ClassVar[str | None] = "vertical"
     #: options every test has: repeats of a deterministic DEM run differ only through these
     common_options: ClassVar[tuple[Option, ...]] = (
         Option("seed", 0, "repeat seed: 0 runs the nominal poses; n > 0 turns each explicitly placed body "
                "by a random small rotation (and seeds random fills)", 0, 2**31 - 1),
-        Option("pose_jitter_deg", 2.0, "largest rotation applied to placed bodies when seed > 0, deg", 0.0, 45.0),
+        Option("pose_jitter_deg", 1.0, "largest rotation applied to placed bodies when seed > 0, deg", 0.0, 45.0),
         Option("rayleigh_fraction", 0.2, "time step as a fraction of the Rayleigh time", 0.001, 1.0),
     )
 
@@ -168,7 +169,7 @@ class VirtualTest:
         ps = self.resolve_parameters(material, params)
         sc = self.build(material, ps, opts)
         sc.rayleigh_fraction = float(opts["rayleigh_fraction"])
-        if opts.get("seed", 0) and opts.get("pose_jitter_deg", 0.0) > 0 and sc.bodies:
+        if opts.get("seed", 0) and opts.get("pose_jitter_deg", 0.0) > 0 and sc.bodies and self.jitter_axis:
             sc.bodies = jitter_bodies(sc.bodies, int(opts["seed"]), float(opts["pose_jitter_deg"]),
                                       self.jitter_axis)
         sc.meta.update({"test": self.name, "options": dict(opts), "parameters": ps.to_dict(),

@@ -138,6 +138,15 @@ class PipeCollisionTest(VirtualTest):
     ``pipe_height_mm``) lies in the x-z plane with its lowest point at x = 0, where the end
     wall closes it; the straw axis runs across the pipe (along y).  Heights are those of
     the straw's centre of mass above its position resting against the end wall.
+
+    The floor is a triangle mesh of ``pipe_facet_deg`` facets.  Coarse facets are not
+    harmless: every concave kink between two facets is a small impact (normal speed
+    ``v sin(facet)``) that costs ``(1 - e^2) sin^2(facet)`` of the kinetic energy, and the
+    periodic kinks excite the straw's rocking mode (rotation about the path tangent).  On
+    the Numba engine, with 1-degree facets, a straw released from 100 mm arrives with 1 %
+    less energy and, at e = 0.6, rocking at up to 5 rad/s (grown from round-off), which then
+    scatters the rebound height by -2 % to -6 %; with the default 0.25-degree facets the
+    loss is 0.2 % and no rocking develops (|omega| < 1e-9 rad/s).
     """
 
     name = "pipe-collision"
@@ -207,8 +216,19 @@ class PairCollisionTest(VirtualTest):
     """Straw-straw collision twin: in a frictionless semicircular pipe one straw rests at the
     lowest point, the other is released from ``release_height_mm`` and strikes it.
 
-    Heights are those of the centres of mass above the lowest point of their path.
+    In the physical double pendulum both straws hang at their lowest points and meet
+    there.  In one pipe they cannot: the striker touches the resting straw at the angle
+    ``theta_c = -2 asin(r / R_c)``, ``h_c = R_c (1 - cos theta_c) ~ 2 r^2 / R_c`` (0.077 mm for
+    a 5.5 mm straw in a 200 mm pipe) above the lowest point.  So, as in the pendulum,
+    heights are measured from where each straw is at the impact: ``release_height_mm`` is
+    the striker's release height above its impact position, ``striker_height_mm`` the
+    height it then reaches above that position, ``struck_height_mm`` the height the struck
+    straw reaches above its rest position.  Measured from the lowest point instead, the
+    striker height would be ``h_c`` too high (4.8 % of H_b for e = 0.6 and H_0 = 40 mm).
+    The impact position is read from the recording (the striker's height when the struck
+    straw starts to move), so the analysis does not depend on the backend's geometry.
     ``restitution`` is ``(sqrt(H_c) - sqrt(H_b)) / sqrt(H_0)`` (BRIEF §3, test 2).
+    The pipe floor is meshed as in ``pipe-collision`` (``pipe_facet_deg``).
     """
 
     name = "pair-collision"
@@ -236,7 +256,11 @@ class PairCollisionTest(VirtualTest):
         R = opts["pipe_radius_mm"] * 1e-3
         H = opts["release_height_mm"] * 1e-3
         Rc = R - r
-        cos0 = 1.0 - H / Rc
+        # the striker meets the resting straw (centres 2 r apart) at theta_c < 0, h_c above
+        # the lowest point; release it H above that position
+        th_c = 2.0 * math.asin(min(1.0, r / Rc))
+        h_c = Rc * (1.0 - math.cos(th_c))
+        cos0 = 1.0 - (H + h_c) / Rc
         th0 = -math.acos(cos0)
         striker = Body("straw", (Rc * math.sin(th0), 0.0, -Rc * cos0), AXIS_Y)
         struck = Body("straw", (0.0, 0.0, -Rc), AXIS_Y)
@@ -244,7 +268,8 @@ class PairCollisionTest(VirtualTest):
                                 opts["pipe_height_mm"] * 1e-3, n_segments=_n_facets(180.0, opts))
         duration = _pendulum_quarter_period(Rc, H) + 1.3 * _pendulum_quarter_period(Rc, H) + 0.02
         meta = {"pipe_radius_m": R, "path_radius_m": Rc, "path_centre_m": (0.0, 0.0, 0.0),
-                "start_angles_rad": [th0, 0.0], "lowest_z_m": -Rc, "release_height_m": H}
+                "start_angles_rad": [th0, 0.0], "lowest_z_m": -Rc, "release_height_m": H,
+                "impact_height_m": h_c}
         return _pipe_scene(material, params, tpl, [striker, struck], [pipe], duration,
                            opts["record_interval_ms"], meta)
 
@@ -260,6 +285,19 @@ class PairCollisionTest(VirtualTest):
         if len(moving) == 0:
             return nan
         i0 = moving[0]
+        if i0 < 1:
+            return nan
+        # impact time: back-extrapolate the struck straw's path length from the frame
+        # after the impact (when the short contact is over) at its speed there
+        k1 = min(i0 + 1, len(t) - 1)
+        s1 = math.hypot(x[k1, 1] - x[0, 1], h[k1, 1] - h[0, 1])
+        sp1 = float(np.hypot(vx[k1, 1], result.velocities_m_s[k1, 1, 2]))
+        t_imp = t[k1] - (s1 / sp1 if sp1 > 0 else 0.0)
+        t_imp = min(max(t_imp, t[i0 - 1]), t[i0])
+        # heights at the impact: the striker's from its last frame before it (its path is
+        # smooth there), the struck straw's from its rest position
+        vz0 = result.velocities_m_s[i0 - 1, 0, 2]
+        h_imp = (h[i0 - 1, 0] + vz0 * (t_imp - t[i0 - 1]), h[i0 - 1, 1])
         peaks = []
         for b in (0, 1):
             # first turning point on the +x side after the impact: along-path velocity
@@ -269,7 +307,7 @@ class PairCollisionTest(VirtualTest):
                 return nan
             k = after[0]
             k = k if h[k, b] >= h[k - 1, b] else k - 1
-            peaks.append(refined_peak(t, h[:, b], k)[1])
+            peaks.append(refined_peak(t, h[:, b], k)[1] - h_imp[b])
         hb, hc = peaks
         e = (math.sqrt(max(hc, 0.0)) - math.sqrt(max(hb, 0.0))) / math.sqrt(H)
         return {"striker_height_mm": hb * 1e3, "struck_height_mm": hc * 1e3, "restitution": e}

@@ -105,6 +105,9 @@ class SlopeTest(VirtualTest):
     """
 
     name = "slope"
+    # the straw is laid square to the incline on the bench; a turned straw rolls in a curve
+    # off the plate, so repeats of this test are identical runs
+    jitter_axis = None
     summary = "straw-steel rolling friction: rolling distance on a plate after an incline"
     indices = ("rolling_distance_mm", "rolling_friction")
     options = (
