@@ -139,6 +139,7 @@ class MockBackend:
         out_om = np.zeros((len(t), n_bodies))
         e_wall = self._param(scene, "wall_pair", "restitution")
         e_pair = self._param(scene, "particle_pair", "restitution")
+        th_c = math.acos(max(-1.0, 1.0 - scene.meta.get("impact_height_m", 0.0) / Rc))
         tt, k = 0.0, 0
         while k < len(t):
             while k < len(t) and t[k] <= tt + 1e-12:
@@ -153,8 +154,9 @@ class MockBackend:
                     new[0] = abs(new[0])
                     omega[0] = -e_wall * omega[0]
             elif n_bodies == 2:
-                # body 0 (striker) comes from theta < 0, body 1 rests at 0; contact when they meet
-                if new[0] >= new[1] and omega[0] > omega[1]:
+                # body 0 (striker) comes from theta < 0, body 1 rests at 0; they touch when the
+                # striker is at -theta_c (meta "impact_height_m" = Rc (1 - cos theta_c))
+                if new[0] >= new[1] - th_c and omega[0] > omega[1]:
                     u0, u1 = omega
                     omega = np.array([0.5 * (u0 + u1) - 0.5 * e_pair * (u0 - u1),
                                       0.5 * (u0 + u1) + 0.5 * e_pair * (u0 - u1)])

@@ -1,9 +1,8 @@
 # The rice-straw calibration chain of BRIEF §4 at tiny sizes on the built-in Numba engine:
 # the same steps and designs as rice_straw.yaml, with the bulk tests shrunk (lifting
-# cylinder: 60 x 40 mm tube, 150 straws, lifted at 0.1 m/s; side-plate: small boxes and
+# cylinder: 80 x 40 mm tube, 400 three-sphere straws, lifted at 0.1 m/s; side-plate: small boxes and
 # few straws) and the slow single-body tests shortened (tilt 20 deg/s, shorter records).
-# Meant to finish in a few minutes; NOT TIMED (the Numba engine was still being written
-# when this file was made).  The angles of repose of such small heaps are rough: use
+# Run time: see the README (measured on a 2-core machine).  The angles of repose of such small heaps are rough: use
 # rice_straw.yaml for values you want to keep.
 #
 #   doe-straw run examples/rice_straw_quick.yaml       # store: examples/rice_straw_quick.sqlite
@@ -103,8 +102,10 @@ steps:
   #    point is the one closest to the design centre.  Verification: 3 seeded repeats.
   - name: mu_2
     test: lifting-cylinder
-    options: {tube_inner_diameter_mm: 60, tube_height_mm: 40, n_straws: 150, lift_speed_m_s: 0.1,
-              fill_max_s: 0.6, settle_max_s: 0.6}
+    # 150 straws in a 60 mm tube left heaps too small for the profile fit (measured);
+    # 400 three-sphere straws in an 80 mm tube give measurable heaps
+    options: {tube_inner_diameter_mm: 80, tube_height_mm: 40, n_straws: 400, n_spheres: 3,
+              lift_speed_m_s: 0.1, fill_max_s: 0.4, settle_max_s: 0.4}
     factors:
       straw-straw.static_friction: {range_from: lifting_cylinder.prior_range_static_friction}
       straw-straw.rolling_friction: {range_from: lifting_cylinder.prior_range_rolling_friction}

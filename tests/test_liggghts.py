@@ -108,7 +108,8 @@ def test_dry_run_writes_script_meshes_and_fixes(tmp_path):
                 "coefficientRestitution peratomtypepair 2", "dump frames all local"):
         assert fix in text, fix
     stl = list((script.parent / "meshes").glob("*.stl"))
-    assert len(stl) == 1 and stl[0].read_text().startswith("solid pipe")
+    # the pipe and its end wall are two walls of the quarter-pipe twin
+    assert sorted(p.read_text().split()[1] for p in stl) == ["end_wall", "pipe"]
     ins = (script.parent / "bodies.in").read_text()
     assert ins.count("fix ins") == 1 and "insert/pack" in ins and "orientation constant" in ins
     assert (script.parent / "templates").is_dir()

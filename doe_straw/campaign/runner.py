@@ -126,6 +126,7 @@ class RunSpec:
         params = test.resolve_parameters(material_from_dict(self.material), self.parameters).to_dict()
         return {
             "test": self.test,
+            "test_version": test.version,
             "options": dict(sorted(self.options.items())),
             "parameters": params,
             "material": self.material,

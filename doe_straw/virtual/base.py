@@ -105,6 +105,8 @@ class VirtualTest:
     """
 
     name: ClassVar[str] = ""
+    #: bumped whenever the test's scene or analysis changes, so stored runs are not reused
+    version: ClassVar[str] = "1"
     summary: ClassVar[str] = ""
     indices: ClassVar[tuple[str, ...]] = ()
     options: ClassVar[tuple[Option, ...]] = ()

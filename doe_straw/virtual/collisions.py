@@ -150,6 +150,7 @@ class PipeCollisionTest(VirtualTest):
     """
 
     name = "pipe-collision"
+    version = "2"   # impact found from the along-pipe velocity
     summary = "straw-steel restitution: quarter-pipe twin of the pendulum test, rebound height"
     indices = ("rebound_height_mm", "restitution")
     options = (
@@ -164,6 +165,10 @@ class PipeCollisionTest(VirtualTest):
     )
     fixed = _FRICTIONLESS_WALL
     default_rayleigh_fraction = 0.05
+    # the pendulum straw hangs square to the plate; turned by 1 deg about the vertical the
+    # twin's straw strikes with one end first and rebounds up to a third lower (measured on
+    # the built-in engine), a sensitivity of the rig, not of the material: no pose jitter
+    jitter_axis = None
 
     def build(self, material, params, opts):
         from backends.geometry import arc_channel_end_wall, arc_channel_mesh
@@ -204,11 +209,29 @@ class PipeCollisionTest(VirtualTest):
                            opts["record_interval_ms"], meta)
 
     def analyse(self, scene, result, opts):
+        t = result.times_s
         h = result.positions_m[:, 0, 2] - scene.meta["rest_z_m"]
-        v = result.velocities_m_s[:, 0, 2]
-        hp, _ = first_rebound_peak(result.times_s, h, v)
+        vx = result.velocities_m_s[:, 0, 0]
         H = scene.meta["release_height_m"]
-        return {"rebound_height_mm": hp * 1e3, "restitution": math.sqrt(max(hp, 0.0) / H) if np.isfinite(hp) else math.nan}
+        nan = {"rebound_height_mm": math.nan, "restitution": math.nan}
+        # the impact on the end wall reverses the along-pipe velocity (x component near the
+        # bottom: negative towards the wall, positive after); the vertical velocity is no
+        # guide there, it crosses zero at the bottom of the path and flickers as the straw
+        # slides over the facets of the pipe floor
+        moving = np.nonzero(vx < -1e-3)[0]
+        if len(moving) == 0:
+            return nan
+        back = np.nonzero((np.arange(len(t)) > moving[0]) & (vx > 0))[0]
+        if len(back) == 0:
+            return nan
+        i = back[0]
+        turn = np.nonzero((np.arange(len(t)) > i) & (vx <= 0))[0]
+        if len(turn) == 0:
+            return nan
+        k = turn[0]
+        k = k if h[k] >= h[k - 1] else k - 1
+        hp = refined_peak(t, h, k)[1]
+        return {"rebound_height_mm": hp * 1e3, "restitution": math.sqrt(max(hp, 0.0) / H)}
 
 
 @register

@@ -114,6 +114,7 @@ class SlopeTest(VirtualTest):
         Option("start_distance_mm", 100.0, "release distance up the incline from the corner, mm", 5.0, 5000.0),
         Option("incline_deg", 30.0, "incline angle, deg", 1.0, 80.0),
         Option("transition_radius_mm", 0.0, "fillet radius joining incline and plate, mm (0: sharp corner)", 0.0, 1000.0),
+        Option("transition_facet_deg", 0.25, "angle one facet of the fillet mesh turns by, deg", 0.01, 45.0),
         Option("plate_length_mm", 800.0, "length of the horizontal plate, mm", 10.0, 20000.0),
         Option("max_time_s", 4.0, "longest simulated time, s", 0.1, 100.0),
         Option("n_spheres", 0, "spheres per straw (0: the material default)", 0, 200),
@@ -135,7 +136,8 @@ class SlopeTest(VirtualTest):
         Lp = opts["plate_length_mm"] * 1e-3
         incline_len = s0 + 4 * r + 0.01
         mesh = incline_with_plate_mesh("slope", material.wall.name, opts["incline_deg"], incline_len, Lp, W,
-                                       fillet_radius=opts["transition_radius_mm"] * 1e-3)
+                                       fillet_radius=opts["transition_radius_mm"] * 1e-3,
+                                       n_fillet=max(1, math.ceil(opts["incline_deg"] / opts["transition_facet_deg"] - 1e-9)))
         p, n = incline_point(opts["incline_deg"], s0)
         centre = tuple(float(v) for v in (p + n * r * 0.999))
         stop = AtRest(1e-11, min_time_s=0.1, check_interval_s=0.01)
