@@ -107,8 +107,11 @@ steps:
     options: {tube_inner_diameter_mm: 80, tube_height_mm: 40, n_straws: 400, n_spheres: 3,
               lift_speed_m_s: 0.1, fill_max_s: 0.4, settle_max_s: 0.4}
     factors:
-      straw-straw.static_friction: {range_from: lifting_cylinder.prior_range_static_friction}
-      straw-straw.rolling_friction: {range_from: lifting_cylinder.prior_range_rolling_friction}
+      # wider and lower than the study's pre-simulated ranges (0.35-0.45, 0.06-0.08): over
+      # those the built-in engine's heaps of this size measured 33.7-44.5 deg, above the
+      # measured 33.5 deg (its heaps are steeper than LIGGGHTS', see README)
+      straw-straw.static_friction: [0.20, 0.45]
+      straw-straw.rolling_friction: [0.02, 0.08]
     design: {type: ccd, alpha: 1.414, center: 5}
     surrogate: quadratic
     targets:

@@ -255,6 +255,7 @@ class PairCollisionTest(VirtualTest):
     """
 
     name = "pair-collision"
+    version = "2"   # heights measured from the impact position
     summary = "straw-straw restitution: semicircular-pipe twin of the double pendulum, striker and struck heights"
     indices = ("striker_height_mm", "struck_height_mm", "restitution")
     options = (

@@ -18,6 +18,10 @@ from .base import Option, VirtualTest, register
 # kinetic energy per body below which a settling heap counts as at rest, J
 # (a 10 mm rice-straw segment of 4.7e-5 kg moving at about 6 mm/s)
 REST_KE_PER_BODY_J = 1e-9
+# solid fraction of a settled bed of 10 x 5.5 mm straw segments (cylinder volume): 194
+# straws in the 80 x 40 mm box settle 25 mm high (0.58), 170 in a 60 x 30 mm box about 38 mm
+# (0.55) on the Numba engine; at the 0.3 used before, the fill reached half its set height
+SETTLED_SOLID_FRACTION = 0.55
 
 
 def _fill_region_height(n: int, body_volume_m3: float, area_m2: float, solid_fraction: float = 0.12) -> float:
@@ -52,6 +56,8 @@ class LiftingCylinderTest(VirtualTest):
         Option("settle_max_s", 1.5, "longest settling time after lifting, s", 0.05, 60.0),
         Option("n_spheres", 0, "spheres per straw (0: the material default)", 0, 200),
         Option("seed", 0, "seed of the random fill", 0, 2**31 - 1),
+        Option("profile_bin_mm", 0.0, "bin width of the surface profiles, mm (0: the mean sphere diameter); "
+               "a finer bin for a pile only a few straws across", 0.0, 100.0),
     )
 
     def build(self, material, params, opts):
@@ -96,7 +102,8 @@ class LiftingCylinderTest(VirtualTest):
         keep = (c[:, 2] > -0.005) & (np.hypot(c[:, 0], c[:, 1]) <= R + 0.005)
         n_bodies = result.n_bodies
         body_z = result.final_positions_m[:, 2]
-        res = angle_from_positions(c[keep], r[keep], base_centre_m=(0.0, 0.0), base_z_m=0.0, base_radius_m=R)
+        res = angle_from_positions(c[keep], r[keep], base_centre_m=(0.0, 0.0), base_z_m=0.0, base_radius_m=R,
+                                   bin_width_m=opts.get("profile_bin_mm", 0.0) * 1e-3 or None)
         out = {"angle_of_repose_deg": res.angle_deg}
         for d, a in res.directional_deg.items():
             out[f"angle_of_repose_{int(round(float(d)))}_deg"] = a
@@ -112,7 +119,9 @@ class SidePlateTest(VirtualTest):
     infinite steel floor) is scaled to the straw length by default: ``L_box = max(80 mm,
     4 L)``, ``W = max(40 mm, 2 L)``, fill height ``0.6 L_box``.  After settling, the front
     plate rises by 1.2 fill heights at ``lift_speed_m_s``; the angle of repose is the angle
-    of the slope left inside the box, from the sphere positions.
+    of the slope left behind, from the sphere positions: the profile of the free surface
+    from the back wall to the toe of what flowed out onto the floor (one slope; see
+    :meth:`analyse`).
     """
 
     name = "side-plate"
@@ -123,12 +132,14 @@ class SidePlateTest(VirtualTest):
         Option("box_length_mm", 0.0, "box length in the flow direction, mm (0: max(80, 4 x length))", 0.0, 5000.0),
         Option("box_width_mm", 0.0, "box width, mm (0: max(40, 2 x length))", 0.0, 5000.0),
         Option("fill_height_mm", 0.0, "height of the settled fill, mm (0: 0.6 x box length)", 0.0, 5000.0),
-        Option("n_straws", 0, "straw segments (0: enough for the fill height at a solid fraction of 0.3)", 0, 500000),
+        Option("n_straws", 0, "straw segments (0: enough for the fill height at the settled solid fraction, 0.55)",
+               0, 500000),
         Option("lift_speed_m_s", 0.05, "lifting speed of the side plate, m/s", 1e-4, 2.0),
         Option("fill_max_s", 1.5, "longest settling time after filling, s", 0.05, 60.0),
         Option("settle_max_s", 2.0, "longest settling time after lifting, s", 0.05, 60.0),
         Option("n_spheres", 0, "spheres per straw (0: default for the length)", 0, 500),
         Option("seed", 0, "seed of the random fill", 0, 2**31 - 1),
+        Option("profile_bin_mm", 0.0, "bin width of the slope profile, mm (0: the mean sphere diameter)", 0.0, 100.0),
     )
 
     @staticmethod
@@ -143,7 +154,7 @@ class SidePlateTest(VirtualTest):
         tpl = material.particle_template("straw", length_mm=opts["straw_length_mm"],
                                          n_spheres=opts["n_spheres"] or None)
         Lb, W, Hf = self.geometry(opts)
-        n = int(opts["n_straws"]) or max(10, int(0.3 * Lb * W * Hf / tpl.volume_m3))
+        n = int(opts["n_straws"]) or max(10, int(SETTLED_SOLID_FRACTION * Lb * W * Hf / tpl.volume_m3))
         h_region = _fill_region_height(n, tpl.volume_m3, Lb * W)
         Hw = max(h_region, Hf) + 2 * tpl.bounding_radius_m + 0.01
         m = material.wall.name
@@ -176,8 +187,14 @@ class SidePlateTest(VirtualTest):
 
         c, r, _ = result.sphere_positions_m(scene.templates)
         Lb = scene.meta["box_length_m"]
-        keep = (c[:, 0] >= 0.0) & (c[:, 0] <= Lb) & (c[:, 2] > -0.005)
-        res = angle_from_positions_slope(c[keep], r[keep], flow_direction=(1.0, 0.0, 0.0))
+        # the free surface runs on past the lifted plate onto the floor outside: the profile
+        # takes all of it, so that the toe and top windows of the fit are fractions of the
+        # whole slope.  Cut at the plate (as before), the fit window lay in the upper, curved
+        # part of a slope whose lower half had flowed out, and the angle could fall as mu_s
+        # rose (33.5 deg at mu_s 0.6 against 35.4 at 0.2; with the runout 34.1 and 27.9)
+        keep = (c[:, 0] >= 0.0) & (c[:, 2] > -0.005)
+        res = angle_from_positions_slope(c[keep], r[keep], flow_direction=(1.0, 0.0, 0.0),
+                                         bin_width_m=opts.get("profile_bin_mm", 0.0) * 1e-3 or None)
         body_x = result.final_positions_m[:, 0]
         return {"angle_of_repose_deg": res.angle_deg,
                 "retained_fraction": float(np.mean(body_x <= Lb)) if result.n_bodies else math.nan}
