@@ -18,9 +18,10 @@ from .base import Option, VirtualTest, register
 # kinetic energy per body below which a settling heap counts as at rest, J
 # (a 10 mm rice-straw segment of 4.7e-5 kg moving at about 6 mm/s)
 REST_KE_PER_BODY_J = 1e-9
-# solid fraction of a settled bed of 10 x 5.5 mm straw segments (cylinder volume): 194
-# straws in the 80 x 40 mm box settle 25 mm high (0.58), 170 in a 60 x 30 mm box about 38 mm
-# (0.55) on the Numba engine; at the 0.3 used before, the fill reached half its set height
+# solid fraction of a settled bed of 10 x 5.5 mm straw segments (cylinder volume) on the
+# Numba engine: 194 straws in the 80 x 40 mm box settle 25 mm high (0.58), 170 in a 60 x 30 mm
+# box about 38 mm (0.59); at the 0.3 used before, the fill reached half its set height.  0.55
+# fills to about 0.95 of the set height.
 SETTLED_SOLID_FRACTION = 0.55
 
 
