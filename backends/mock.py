@@ -288,7 +288,6 @@ class MockBackend:
         pos = np.array(pos[:n])[None]
         quat = np.array(quat[:n])[None]
         pos = np.concatenate([pos, pos], axis=0)
-        pos[..., 2] += 0.0
         t = np.array([0.0, scene.duration_s])
         return {"t": t, "pos": pos, "vel": np.zeros_like(pos), "quat": np.concatenate([quat, quat], 0),
                 "templates": names}
