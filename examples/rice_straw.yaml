@@ -113,8 +113,11 @@ steps:
     test: lifting-cylinder
     options: {n_straws: 500, lift_speed_m_s: 0.05, fill_max_s: 1.0, settle_max_s: 1.0}
     factors:
-      straw-straw.static_friction: {range_from: lifting_cylinder.prior_range_static_friction}
-      straw-straw.rolling_friction: {range_from: lifting_cylinder.prior_range_rolling_friction}
+      # wider and lower than the study's pre-simulated ranges (0.35-0.45, 0.06-0.08): the
+      # built-in engine's heaps are steeper than LIGGGHTS' (README, "Agreement"), and over
+      # the study's ranges the quick example's heaps measured 33.7-44.5 deg against 33.5
+      straw-straw.static_friction: [0.20, 0.45]
+      straw-straw.rolling_friction: [0.02, 0.08]
     design: {type: ccd, alpha: 1.414, center: 5}
     surrogate: quadratic
     targets:

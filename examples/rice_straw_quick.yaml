@@ -104,8 +104,10 @@ steps:
     test: lifting-cylinder
     # 150 straws in a 60 mm tube left heaps too small for the profile fit (measured);
     # 400 three-sphere straws in an 80 mm tube give measurable heaps
+    # 2.5 mm profile bins: at the default (one sphere diameter, 5.5 mm) the flanks of these
+    # heaps (about 25-30 mm high) held 2-3 profile points and 21 of 42 runs failed the fit
     options: {tube_inner_diameter_mm: 80, tube_height_mm: 40, n_straws: 400, n_spheres: 3,
-              lift_speed_m_s: 0.1, fill_max_s: 0.4, settle_max_s: 0.4}
+              lift_speed_m_s: 0.1, fill_max_s: 0.4, settle_max_s: 0.4, profile_bin_mm: 2.5}
     factors:
       # wider and lower than the study's pre-simulated ranges (0.35-0.45, 0.06-0.08): over
       # those the built-in engine's heaps of this size measured 33.7-44.5 deg, above the
@@ -127,7 +129,9 @@ steps:
       compare:
         - {index: angle_of_repose_deg, measurement: lifting_cylinder.angle_of_repose_deg, tolerance: 1.5}
 
-  # 6. validation with the side-plate test for straw of 10-100 mm.
+  # 6. validation with the side-plate test for straw of 10, 30 and 50 mm (the full example
+  #    adds 70 and 100 mm), in boxes of about 3 straw lengths, fewer spheres per long straw;
+  #    the straw count follows from the fill height (n_straws left at its default)
   - name: side_plate
     test: side-plate
     fixed:
@@ -137,14 +141,12 @@ steps:
       straw-straw.restitution: {from: e_r}
       straw-straw.static_friction: {from: mu_2}
       straw-straw.rolling_friction: {from: mu_2}
-    options: {lift_speed_m_s: 0.1, fill_max_s: 0.6, settle_max_s: 0.8}
+    options: {lift_speed_m_s: 0.1, fill_max_s: 0.6, settle_max_s: 0.8, profile_bin_mm: 2.5}
     verification:
       cases:
-        - {straw_length_mm: 10, box_length_mm: 60, box_width_mm: 30, fill_height_mm: 30, n_straws: 80}
-        - {straw_length_mm: 30, box_length_mm: 90, box_width_mm: 60, fill_height_mm: 35, n_straws: 60, n_spheres: 8}
-        - {straw_length_mm: 50, box_length_mm: 150, box_width_mm: 100, fill_height_mm: 40, n_straws: 60, n_spheres: 10}
-        - {straw_length_mm: 70, box_length_mm: 210, box_width_mm: 140, fill_height_mm: 45, n_straws: 60, n_spheres: 14}
-        - {straw_length_mm: 100, box_length_mm: 300, box_width_mm: 200, fill_height_mm: 50, n_straws: 60, n_spheres: 20}
+        - {straw_length_mm: 10, box_length_mm: 60, box_width_mm: 30, fill_height_mm: 30}
+        - {straw_length_mm: 30, box_length_mm: 90, box_width_mm: 60, fill_height_mm: 35, n_spheres: 8}
+        - {straw_length_mm: 50, box_length_mm: 150, box_width_mm: 100, fill_height_mm: 40, n_spheres: 10}
       compare:
         - {index: angle_of_repose_deg, measurement: side_plate_lifting.angle_of_repose_deg,
            match: straw_length_mm, tolerance: 3.0}

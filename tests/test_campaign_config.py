@@ -102,7 +102,9 @@ def test_examples_validate(name):
     assert mu_2.design["type"] == "ccd" and len(mu_2.design_table) == 13
     assert math.isclose(mu_2.design_table["straw-straw.static_friction_coded"].abs().max(), 1.414)
     assert [len(s.targets) for s in c.steps] == [1, 1, 1, 2, 1, 0]
-    assert c.step("side_plate").verification.compare[0].measured == [33.43, 34.31, 36.06, 37.42, 40.17]
+    # matched by straw length: the quick example validates at 10, 30 and 50 mm only
+    measured = [33.43, 34.31, 36.06] if "quick" in name else [33.43, 34.31, 36.06, 37.42, 40.17]
+    assert c.step("side_plate").verification.compare[0].measured == measured
 
 
 # --- unknown keys ----------------------------------------------------------------------------------

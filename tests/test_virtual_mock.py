@@ -105,3 +105,41 @@ def test_collision_tests_impose_zero_friction():
     sc = get_test("pair-collision").scene(params={"straw-straw.static_friction": 0.5})
     assert sc.contact("straw", "straw").static_friction == 0.0
     assert sc.contact("straw", "steel").static_friction == 0.0
+
+
+# --- side-plate set-up rules (no simulation) ----------------------------------------------------
+def test_side_plate_straw_count_follows_the_aspect_dependent_solid_fraction():
+    from doe_straw.virtual.repose import SETTLED_SOLID_FRACTION, settled_solid_fraction
+
+    # short straw packs at the measured 0.55; longer straw looser (0.45 at L/D 5.5, 0.37 at 9.1
+    # measured on the engine, see the constant's comment)
+    assert settled_solid_fraction(1.8) == SETTLED_SOLID_FRACTION
+    assert settled_solid_fraction(5.45) == pytest.approx(0.42, abs=0.03)
+    assert settled_solid_fraction(9.1) == pytest.approx(0.37, abs=0.03)
+    test = get_test("side-plate")
+    opts = {"box_length_mm": 150, "box_width_mm": 100, "fill_height_mm": 40}
+    n10 = test.scene(options={"straw_length_mm": 10, **opts}).fills[0].count
+    n50 = test.scene(options={"straw_length_mm": 50, **opts}).fills[0].count
+    # solid volume 0.55 x box (10 mm) against 0.365 x box (50 mm), in straws of 5x the volume
+    assert n10 / n50 == pytest.approx(5 * 0.55 / settled_solid_fraction(50 / 5.5), rel=0.02)
+
+
+def test_side_plate_without_outflow_is_an_error_not_an_angle():
+    import numpy as np
+
+    from doe_straw.errors import DataError
+
+    test = get_test("side-plate")
+    opts = test.resolve_options({"straw_length_mm": 10})
+    scene = test.scene(options=opts)
+    Lb = scene.meta["box_length_m"]
+
+    class HeldBed:  # every sphere still inside the box: a flat bed 20 mm high
+        n_bodies = 50
+        final_positions_m = np.column_stack([np.linspace(0.005, Lb - 0.005, 50), np.zeros(50), np.full(50, 0.01)])
+
+        def sphere_positions_m(self, templates):
+            return self.final_positions_m, np.full(50, 2.75e-3), None
+
+    with pytest.raises(DataError, match="No straw flowed out.*lift_height_mm"):
+        test.analyse(scene, HeldBed(), opts)

@@ -23,6 +23,17 @@ REST_KE_PER_BODY_J = 1e-9
 # box about 38 mm (0.59); at the 0.3 used before, the fill reached half its set height.  0.55
 # fills to about 0.95 of the set height.
 SETTLED_SOLID_FRACTION = 0.55
+# longer straws pack looser: settled beds of the side-plate twin measured on the Numba engine
+# (straw-straw mu_s 0.26, mu_r 0.036) had solid fractions of about 0.57 at L/D = 1.8 (10 mm
+# straw), 0.45 at L/D = 5.5 (30 mm) and 0.37 at L/D = 9.1 (50 mm), i.e. about
+# 0.55 (L/D / 2)^-0.27 above L/D = 2.  Filled at 0.55 regardless, a 50 mm bed stood 1.5 times
+# its set height and the plate, lifted by 1.2 set heights, held it back.
+SOLID_FRACTION_ASPECT_EXPONENT = 0.27
+
+
+def settled_solid_fraction(aspect_ratio: float) -> float:
+    """Solid fraction (cylinder volume) a settled bed of straw of this length/diameter reaches."""
+    return SETTLED_SOLID_FRACTION * min(1.0, (max(aspect_ratio, 1e-9) / 2.0) ** -SOLID_FRACTION_ASPECT_EXPONENT)
 
 
 def _fill_region_height(n: int, body_volume_m3: float, area_m2: float, solid_fraction: float = 0.12) -> float:
@@ -118,14 +129,17 @@ class SidePlateTest(VirtualTest):
 
     The box (back wall at x = 0, side walls at y = +-W/2, front plate at x = L_box, on an
     infinite steel floor) is scaled to the straw length by default: ``L_box = max(80 mm,
-    4 L)``, ``W = max(40 mm, 2 L)``, fill height ``0.6 L_box``.  After settling, the front
-    plate rises by 1.2 fill heights at ``lift_speed_m_s``; the angle of repose is the angle
+    4 L)``, ``W = max(40 mm, 2 L)``, fill height ``0.6 L_box``; the default number of straws
+    fills it at the settled solid fraction of the straw's aspect ratio
+    (:func:`settled_solid_fraction`).  After settling, the front plate rises by
+    ``lift_height_mm`` (default 1.2 fill heights) at ``lift_speed_m_s``; the angle of repose is the angle
     of the slope left behind, from the sphere positions: the profile of the free surface
     from the back wall to the toe of what flowed out onto the floor (one slope; see
     :meth:`analyse`).
     """
 
     name = "side-plate"
+    version = "2"   # straw count from the aspect-dependent solid fraction; no-outflow check
     summary = "validation for other straw lengths: slope left in a box after lifting its side plate"
     indices = ("angle_of_repose_deg", "retained_fraction")
     options = (
@@ -133,9 +147,10 @@ class SidePlateTest(VirtualTest):
         Option("box_length_mm", 0.0, "box length in the flow direction, mm (0: max(80, 4 x length))", 0.0, 5000.0),
         Option("box_width_mm", 0.0, "box width, mm (0: max(40, 2 x length))", 0.0, 5000.0),
         Option("fill_height_mm", 0.0, "height of the settled fill, mm (0: 0.6 x box length)", 0.0, 5000.0),
-        Option("n_straws", 0, "straw segments (0: enough for the fill height at the settled solid fraction, 0.55)",
-               0, 500000),
+        Option("n_straws", 0, "straw segments (0: enough for the fill height at the settled solid fraction, "
+               "0.55 for short straws, less for long ones)", 0, 500000),
         Option("lift_speed_m_s", 0.05, "lifting speed of the side plate, m/s", 1e-4, 2.0),
+        Option("lift_height_mm", 0.0, "how far the side plate is lifted, mm (0: 1.2 x fill height)", 0.0, 5000.0),
         Option("fill_max_s", 1.5, "longest settling time after filling, s", 0.05, 60.0),
         Option("settle_max_s", 2.0, "longest settling time after lifting, s", 0.05, 60.0),
         Option("n_spheres", 0, "spheres per straw (0: default for the length)", 0, 500),
@@ -155,7 +170,8 @@ class SidePlateTest(VirtualTest):
         tpl = material.particle_template("straw", length_mm=opts["straw_length_mm"],
                                          n_spheres=opts["n_spheres"] or None)
         Lb, W, Hf = self.geometry(opts)
-        n = int(opts["n_straws"]) or max(10, int(SETTLED_SOLID_FRACTION * Lb * W * Hf / tpl.volume_m3))
+        phi = settled_solid_fraction(opts["straw_length_mm"] / material.diameter_mm)
+        n = int(opts["n_straws"]) or max(10, int(phi * Lb * W * Hf / tpl.volume_m3))
         h_region = _fill_region_height(n, tpl.volume_m3, Lb * W)
         Hw = max(h_region, Hf) + 2 * tpl.bounding_radius_m + 0.01
         m = material.wall.name
@@ -166,7 +182,7 @@ class SidePlateTest(VirtualTest):
             RectangleWall("right", m, (0.0, W / 2, 0.0), (Lb, 0.0, 0.0), (0.0, 0.0, Hw)),
             RectangleWall("plate", m, (Lb, -W / 2, 0.0), (0.0, W, 0.0), (0.0, 0.0, Hw)),
         ]
-        lift = 1.2 * Hf
+        lift = opts["lift_height_mm"] * 1e-3 or 1.2 * Hf
         stages = [
             Stage("fill", opts["fill_max_s"], stop=AtRest(REST_KE_PER_BODY_J * n, min_time_s=0.2)),
             Stage("lift", lift / opts["lift_speed_m_s"],
@@ -194,6 +210,14 @@ class SidePlateTest(VirtualTest):
         # part of a slope whose lower half had flowed out, and the angle could fall as mu_s
         # rose (33.5 deg at mu_s 0.6 against 35.4 at 0.2; with the runout 34.1 and 27.9)
         keep = (c[:, 0] >= 0.0) & (c[:, 2] > -0.005)
+        if not np.any(c[keep, 0] - r[keep] > Lb):
+            from straw_errors import DataError
+
+            raise DataError(
+                f"No straw flowed out of the side-plate box (no sphere beyond the plate at "
+                f"x = {Lb * 1e3:.4g} mm): the slope left is the fill's own surface. The bed held "
+                f"above the lifted plate; lift the plate higher (option lift_height_mm) or fill "
+                f"less (fill_height_mm, n_straws).")
         res = angle_from_positions_slope(c[keep], r[keep], flow_direction=(1.0, 0.0, 0.0),
                                          bin_width_m=opts.get("profile_bin_mm", 0.0) * 1e-3 or None)
         body_x = result.final_positions_m[:, 0]
