@@ -7,6 +7,9 @@ part of its surface profile between the rounded top and the toe, ``angle = atan(
 * :func:`angle_from_positions` -- a cone on a base disc (the lifting-cylinder test): the
   surface profile of the pile in several horizontal directions from its centre (four
   perpendicular ones by default), one flank line each, the angle is their mean.
+* :func:`angle_from_silhouettes` -- the same cone seen as a camera sees it: the exact
+  silhouette of its spheres in side views, split at the apex, one line on each flank; what
+  :func:`angle_from_image` measures on a photo, without the image.
 * :func:`angle_from_positions_slope` -- the one slope left in a box (the side-plate test).
 * :func:`angle_from_image` -- a photo of a physical pile, or a side view of a simulated one:
   grayscale, Otsu threshold, largest connected region, fill holes, upper boundary, one line
@@ -66,6 +69,7 @@ __all__ = [
     "ImageReposeResult",
     "angle_from_positions",
     "angle_from_positions_slope",
+    "angle_from_silhouettes",
     "angle_from_image",
     "render_side_view",
     "read_image",
@@ -633,6 +637,133 @@ def angle_from_positions(
         apex_height_m=apex - base_z,
         bin_width_m=bin_w,
         slab_half_width_m=half_w,
+    )
+
+
+def angle_from_silhouettes(
+    centres_m,
+    radii_m,
+    view_directions_deg: Sequence[float] = (0.0, 90.0),
+    base_z_m: float = 0.0,
+    bin_width_m: float | None = None,
+    exclude_top_fraction: float = 0.2,
+    exclude_toe_fraction: float = 0.15,
+    base_centre_m: Sequence[float] | None = None,
+    base_radius_m: float | None = None,
+) -> ReposeResult:
+    """Angle of repose of a pile from its silhouettes in horizontal side views.
+
+    What a camera sees, computed from the positions: for a view along ``t`` (degrees from
+    +x; the image's right is ``(sin t, -cos t)``, as in :func:`render_side_view`) the
+    silhouette's top at image coordinate ``u`` is the highest point of any sphere over the
+    whole depth, ``max_i z_i + sqrt(r_i^2 - (u - u_i)^2)``, sampled every ``bin_width_m``.
+    As :func:`angle_from_image` does with a photo, the silhouette is split at the apex
+    (the median ``u`` of the samples within 2 % of the height below the top), each side is
+    fitted between ``exclude_toe_fraction`` and ``1 - exclude_top_fraction`` of the height
+    above that side's lowest sample, and the angle is the mean over the flanks.  The two
+    default views give four flanks, keyed by the direction they face (view 0: right flank
+    270 deg, left 90 deg; view 90: right 0 deg, left 180 deg).
+
+    The slab profiles of :func:`angle_from_positions` are sections through the centre; a
+    silhouette is the envelope over the whole depth.  On an irregular pile they differ
+    (docs/validation.md, section 4.3); this function is the reference a side photo of the
+    pile is compared with.
+
+    Parameters
+    ----------
+    centres_m, radii_m
+        Sphere centres (S, 3) and radii (S,) or one radius, m.
+    view_directions_deg : sequence of float, optional
+        Horizontal viewing directions, degrees counter-clockwise from +x.
+    base_z_m : float, optional
+        Base level, m: spheres whose centre lies below it are left out.
+    bin_width_m : float, optional
+        Sampling step of the silhouette, m.  Default: a quarter of the mean sphere radius.
+    exclude_top_fraction, exclude_toe_fraction : float, optional
+        The flank window, as in :func:`angle_from_image` (defaults the same).
+    base_centre_m, base_radius_m : optional
+        Keep only spheres within ``base_radius_m`` of ``base_centre_m`` (x, y), m.
+
+    Returns
+    -------
+    ReposeResult
+        ``angle_deg``, ``directional_deg`` (flank direction -> angle), ``profiles`` (one per
+        flank; ``distance_m`` is the distance from the apex along the image's horizontal).
+
+    Raises
+    ------
+    DataError
+        Bad positions or radii, no sphere above the base, or a flank with fewer than 5
+        samples.
+    ConfigError
+        A bad option value.
+    """
+    func = "angle_from_silhouettes"
+    c, r = _spheres(centres_m, radii_m, func)
+    top, toe = _fractions(exclude_top_fraction, exclude_toe_fraction, func)
+    base_z = _float_param(base_z_m, "base_z_m", func)
+    step = 0.25 * float(r.mean()) if bin_width_m is None else _float_param(
+        bin_width_m, "bin_width_m", func, low=0.0, low_open=True, accepted="a float > 0, m")
+    try:
+        views = [float(d) for d in np.atleast_1d(np.asarray(view_directions_deg, dtype=float))]
+    except (TypeError, ValueError):
+        views = []
+    if not views or not all(math.isfinite(d) for d in views):
+        raise ConfigError(
+            f"The 'view_directions_deg' parameter of {func} must be a non-empty sequence of "
+            f"finite angles in degrees, for example (0, 90). Got {view_directions_deg!r} instead."
+        )
+    keep = c[:, 2] >= base_z
+    if base_radius_m is not None:
+        base_r = _float_param(base_radius_m, "base_radius_m", func, low=0.0, low_open=True,
+                              accepted="a float > 0, m")
+        cx, cy = (0.0, 0.0) if base_centre_m is None else (float(v) for v in base_centre_m)
+        keep &= np.hypot(c[:, 0] - cx, c[:, 1] - cy) <= base_r
+    if keep.sum() < 3:
+        raise DataError(f"{func}: {int(keep.sum())} spheres lie on the base; at least 3 are needed.")
+    c, r = c[keep], r[keep]
+
+    profiles, angles = {}, {}
+    apex_z = -np.inf
+    for t in views:
+        th = math.radians(t)
+        u = c[:, 0] * math.sin(th) - c[:, 1] * math.cos(th)
+        # exact silhouette top on a grid of step `step`: every sphere raises the samples it covers
+        lo = math.floor(float((u - r).min()) / step)
+        n = math.ceil(float((u + r).max()) / step) - lo + 1
+        grid = (lo + np.arange(n)) * step
+        height = np.full(n, -np.inf)
+        first = np.ceil((u - r) / step).astype(np.int64) - lo
+        count = np.floor((u + r) / step).astype(np.int64) - lo - first + 1
+        idx = np.repeat(first, count) + (np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count))
+        sph = np.repeat(np.arange(u.size), count)
+        dz = np.sqrt(np.maximum(r[sph] ** 2 - (grid[idx] - u[sph]) ** 2, 0.0))
+        np.maximum.at(height, idx, c[sph, 2] + dz)
+        ok = np.isfinite(height)
+        x, z = grid[ok], height[ok]
+        z_top = float(z.max())
+        apex_z = max(apex_z, z_top)
+        tol = max(step, 0.02 * (z_top - float(z.min())))
+        x_apex = float(np.median(x[z >= z_top - tol]))
+        for side, sel, facing in (("left", x < x_apex, t + 90.0), ("right", x > x_apex, t - 90.0)):
+            facing = facing % 360.0
+            what = f"{side} flank of the silhouette seen along {t:g} deg"
+            if sel.sum() < 5:
+                raise DataError(f"The {what} has {int(sel.sum())} samples; at least 5 are needed.")
+            dist = np.abs(x[sel] - x_apex)
+            fit = _fit_flank(dist, z[sel], float(z[sel].min()), z_top, top, toe, what=what, min_points=5)
+            profiles[facing] = SurfaceProfile(direction_deg=facing, distance_m=dist, height_m=z[sel],
+                                              n_particles=int(u.size), fit=fit)
+            angles[facing] = fit.angle_deg
+    return ReposeResult(
+        angle_deg=float(np.mean(list(angles.values()))),
+        directional_deg=angles,
+        profiles=profiles,
+        base_centre_m=tuple(float(v) for v in (base_centre_m or (0.0, 0.0))),
+        base_z_m=base_z,
+        apex_height_m=apex_z - base_z,
+        bin_width_m=step,
+        slab_half_width_m=math.inf,
     )
 
 

@@ -22,6 +22,7 @@ from doe_straw.aor import (
     angle_from_image,
     angle_from_positions,
     angle_from_positions_slope,
+    angle_from_silhouettes,
     render_side_view,
 )
 from doe_straw.cli import aor as cli_aor
@@ -261,6 +262,49 @@ def test_rendered_view_agrees_with_positions(sphere_pile):
     # the two perpendicular views see the same four flanks as the four directions
     assert np.mean(views) == pytest.approx(by_positions, abs=1.5)
     assert np.mean(views) == pytest.approx(35.0, abs=1.5)
+
+
+def test_silhouettes_recover_cone_angle_and_match_the_image(sphere_pile):
+    centres, radii = sphere_pile
+    res = angle_from_silhouettes(centres, radii)
+    # reference: the 35 deg cone the centres were drawn in; same tolerance as the slabs
+    assert res.angle_deg == pytest.approx(35.0, abs=1.5)
+    assert set(res.directional_deg) == {0.0, 90.0, 180.0, 270.0}
+    assert res.bin_width_m == pytest.approx(0.25 * radii.mean())
+    for prof in res.profiles.values():
+        assert prof.fit.slope < 0 and prof.distance_m.min() >= 0.0
+    # the image of the same view measures the same silhouette: flank by flank
+    for view in (0.0, 90.0):
+        img, _ = render_side_view(centres, radii, view_direction_deg=view, pixel_size_m=0.25e-3)
+        im = angle_from_image(img)
+        assert im.left_deg == pytest.approx(res.directional_deg[(view + 90.0) % 360.0], abs=1.0)
+        assert im.right_deg == pytest.approx(res.directional_deg[(view - 90.0) % 360.0], abs=1.0)
+
+
+def test_silhouettes_face_the_right_directions():
+    # the pile of test_positions_direction_convention: 30 deg towards +x, 40 deg elsewhere
+    rng = np.random.default_rng(2)
+    t40 = math.tan(math.radians(40.0))
+    k = math.tan(math.radians(30.0)) / t40
+    h = 0.04 * t40
+    p = rng.uniform([-0.04, -0.04, 0.0], [0.04 / k, 0.04, h], size=(60000, 3))
+    xs = np.where(p[:, 0] > 0, k * p[:, 0], p[:, 0])
+    p = p[p[:, 2] <= h - np.hypot(xs, p[:, 1]) * t40][:12000]
+    res = angle_from_silhouettes(p, np.full(len(p), 0.8e-3), view_directions_deg=(90.0,))
+    assert set(res.directional_deg) == {0.0, 180.0}
+    assert res.directional_deg[0.0] == pytest.approx(30.0, abs=2.0)
+    assert res.directional_deg[180.0] == pytest.approx(40.0, abs=2.0)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"view_directions_deg": ()}, "view_directions_deg"),
+    ({"bin_width_m": 0.0}, "bin_width_m"),
+    ({"base_z_m": 1.0}, "spheres lie on the base"),
+])
+def test_silhouettes_bad_input(sphere_pile, kwargs, match):
+    centres, radii = sphere_pile
+    with pytest.raises((ConfigError, DataError), match=match):
+        angle_from_silhouettes(centres, radii, **kwargs)
 
 
 def test_render_side_view_geometry():

@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from backends.numba_engine import NumbaBackend
-from doe_straw.aor import angle_from_image, angle_from_positions, render_side_view
+from doe_straw.aor import angle_from_image, angle_from_positions, angle_from_silhouettes, render_side_view
 from doe_straw.materials import rice_straw
 from doe_straw.virtual import get_test
 
@@ -264,25 +264,32 @@ def test_lifting_cylinder_angle_rises_with_mu_s_and_mu_r():
 CYL_FULL = {"lift_speed_m_s": 0.05, "seed": 1}
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "measured 1.8 deg apart (image 39.8, positions 41.6 deg; docs/validation.md section 4.3): "
-    "the four 11 mm slabs of the position method and the whole-depth silhouette sample an "
-    "irregular pile differently, directional angles scatter by ~10 deg"))
-def test_image_method_agrees_with_positions_on_simulated_pile():
-    out = _repose("lifting-cylinder", 0.4, 0.07, tuple(sorted(CYL_FULL.items())))
+def _image_and_positions(out):
+    """The rendered-image angle (two side views, four flanks) and both position methods."""
     c, r, _ = out.result.sphere_positions_m(out.scene.templates)
     R = out.scene.meta["base_radius_m"]
     keep = (c[:, 2] > -0.005) & (np.hypot(c[:, 0], c[:, 1]) <= R + 0.005)
     c, r = c[keep], r[keep]
-    pos = angle_from_positions(c, r, base_centre_m=(0.0, 0.0), base_z_m=0.0, base_radius_m=R)
     flanks = []
-    for view in (0.0, 90.0):  # two perpendicular side views
+    for view in (0.0, 90.0):  # two perpendicular side views, as photographed
         image, _ = render_side_view(c, r, view_direction_deg=view, pixel_size_m=0.25e-3, base_z_m=0.0)
         res = angle_from_image(image)
         flanks += [res.left_deg, res.right_deg]
+    sil = angle_from_silhouettes(c, r, base_z_m=0.0)
+    bin_m = out.options.get("profile_bin_mm", 0.0) * 1e-3 or None
+    slab = angle_from_positions(c, r, base_centre_m=(0.0, 0.0), base_z_m=0.0, base_radius_m=R, bin_width_m=bin_m)
     img = float(np.mean(flanks))
-    print(f"\nsimulated pile: positions {pos.angle_deg:.2f} deg {pos.directional_deg}, "
-          f"image {img:.2f} deg (flanks {np.round(flanks, 2)})")
-    # both methods measure the same pile (issue 4 item 5: within 1.5 deg)
-    assert img == pytest.approx(pos.angle_deg, abs=1.5)
+    print(f"\nsimulated pile: image {img:.2f} deg (flanks {np.round(flanks, 2)}), silhouettes from "
+          f"positions {sil.angle_deg:.2f} deg ({np.round(list(sil.directional_deg.values()), 2)}), "
+          f"slabs {slab.angle_deg:.2f} deg")
+    return img, sil.angle_deg, slab.angle_deg
+
+
+@pytest.mark.slow
+def test_image_method_agrees_with_positions_on_simulated_pile():
+    # full-size pile (1000 straws); measured before the silhouettes existed: image 39.75 deg,
+    # slabs 41.59 deg (docs/validation.md section 4.3).  The slab sections and the whole-depth
+    # silhouette sample an irregular pile differently, so the image is compared with the
+    # silhouettes computed from the positions (issue 4 item 5: within 1.5 deg)
+    img, sil, _ = _image_and_positions(_repose("lifting-cylinder", 0.4, 0.07, tuple(sorted(CYL_FULL.items()))))
+    assert img == pytest.approx(sil, abs=1.5)

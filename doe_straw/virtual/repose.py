@@ -51,6 +51,9 @@ class LiftingCylinderTest(VirtualTest):
     ``lift_speed_m_s``), ``settle`` (until at rest).  The angle of repose is the mean of the
     heap's flank angles in four perpendicular directions, from the positions of the spheres
     left on the disc; what falls off the disc lands on a floor 50 mm below and is lost.
+    ``profile_method`` chooses the profiles: ``slabs`` (default; sections through the disc
+    centre) or ``silhouettes`` (the envelope over the whole depth in two perpendicular side
+    views, what a photo of the physical pile shows; see :mod:`doe_straw.aor`).
     The tube is modelled as its inner surface (the 2 mm wall thickness does not touch the
     straw).
     """
@@ -68,8 +71,12 @@ class LiftingCylinderTest(VirtualTest):
         Option("settle_max_s", 1.5, "longest settling time after lifting, s", 0.05, 60.0),
         Option("n_spheres", 0, "spheres per straw (0: the material default)", 0, 200),
         Option("seed", 0, "seed of the random fill", 0, 2**31 - 1),
-        Option("profile_bin_mm", 0.0, "bin width of the surface profiles, mm (0: the mean sphere diameter); "
-               "a finer bin for a pile only a few straws across", 0.0, 100.0),
+        Option("profile_bin_mm", 0.0, "bin width of the surface profiles, mm (0: the mean sphere diameter; "
+               "silhouettes: a quarter of the mean sphere radius); a finer bin for a pile only a few straws "
+               "across", 0.0, 100.0),
+        Option("profile_method", "slabs", "surface profiles: 'slabs' (sections through the centre in four "
+               "directions) or 'silhouettes' (two perpendicular side views, as a camera sees the pile)",
+               choices=("slabs", "silhouettes")),
     )
 
     def build(self, material, params, opts):
@@ -107,15 +114,19 @@ class LiftingCylinderTest(VirtualTest):
         )
 
     def analyse(self, scene, result, opts):
-        from ..aor import angle_from_positions
+        from ..aor import angle_from_positions, angle_from_silhouettes
 
         c, r, _ = result.sphere_positions_m(scene.templates)
         R = scene.meta["base_radius_m"]
         keep = (c[:, 2] > -0.005) & (np.hypot(c[:, 0], c[:, 1]) <= R + 0.005)
         n_bodies = result.n_bodies
         body_z = result.final_positions_m[:, 2]
-        res = angle_from_positions(c[keep], r[keep], base_centre_m=(0.0, 0.0), base_z_m=0.0, base_radius_m=R,
-                                   bin_width_m=opts.get("profile_bin_mm", 0.0) * 1e-3 or None)
+        bin_m = opts.get("profile_bin_mm", 0.0) * 1e-3 or None
+        if opts.get("profile_method", "slabs") == "silhouettes":
+            res = angle_from_silhouettes(c[keep], r[keep], base_z_m=0.0, bin_width_m=bin_m)
+        else:
+            res = angle_from_positions(c[keep], r[keep], base_centre_m=(0.0, 0.0), base_z_m=0.0,
+                                       base_radius_m=R, bin_width_m=bin_m)
         out = {"angle_of_repose_deg": res.angle_deg}
         for d, a in res.directional_deg.items():
             out[f"angle_of_repose_{int(round(float(d)))}_deg"] = a
