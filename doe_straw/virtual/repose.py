@@ -143,7 +143,7 @@ class SidePlateTest(VirtualTest):
     4 L)``, ``W = max(40 mm, 2 L)``, fill height ``0.6 L_box``; the default number of straws
     fills it at the settled solid fraction of the straw's aspect ratio
     (:func:`settled_solid_fraction`).  After settling, the front plate rises by
-    ``lift_height_mm`` (default 1.2 fill heights) at ``lift_speed_m_s``; the angle of repose is the angle
+    ``lift_height_mm`` (default 2 fill heights, since a bed of long straw stands higher than set) at ``lift_speed_m_s``; the angle of repose is the angle
     of the slope left behind, from the sphere positions: the profile of the free surface
     from the back wall to the toe of what flowed out onto the floor (one slope; see
     :meth:`analyse`).
@@ -161,7 +161,7 @@ class SidePlateTest(VirtualTest):
         Option("n_straws", 0, "straw segments (0: enough for the fill height at the settled solid fraction, "
                "0.55 for short straws, less for long ones)", 0, 500000),
         Option("lift_speed_m_s", 0.05, "lifting speed of the side plate, m/s", 1e-4, 2.0),
-        Option("lift_height_mm", 0.0, "how far the side plate is lifted, mm (0: 1.2 x fill height)", 0.0, 5000.0),
+        Option("lift_height_mm", 0.0, "how far the side plate is lifted, mm (0: 2 x fill height)", 0.0, 5000.0),
         Option("fill_max_s", 1.5, "longest settling time after filling, s", 0.05, 60.0),
         Option("settle_max_s", 2.0, "longest settling time after lifting, s", 0.05, 60.0),
         Option("n_spheres", 0, "spheres per straw (0: default for the length)", 0, 500),
@@ -193,7 +193,7 @@ class SidePlateTest(VirtualTest):
             RectangleWall("right", m, (0.0, W / 2, 0.0), (Lb, 0.0, 0.0), (0.0, 0.0, Hw)),
             RectangleWall("plate", m, (Lb, -W / 2, 0.0), (0.0, W, 0.0), (0.0, 0.0, Hw)),
         ]
-        lift = opts["lift_height_mm"] * 1e-3 or 1.2 * Hf
+        lift = opts["lift_height_mm"] * 1e-3 or 2.0 * Hf
         stages = [
             Stage("fill", opts["fill_max_s"], stop=AtRest(REST_KE_PER_BODY_J * n, min_time_s=0.2)),
             Stage("lift", lift / opts["lift_speed_m_s"],
