@@ -71,18 +71,18 @@ def _pair_chunk(c, seg_lo, seg_hi, seg, p_i, p_j, p_h,
     for g in range(seg_lo, seg_hi):
         k0 = seg[g]
         k1 = seg[g + 1]
-        # count the touching sphere pairs of this body pair (a lone pair counts as 1: its
-        # force loop below checks the overlap anyway)
-        n_touch = 1 if k1 - k0 == 1 else 0
-        for k in range(k0, k1 if k1 - k0 > 1 else k0):
+        # count the touching sphere pairs of this body pair; the histories of the others are
+        # cleared.  Most listed pairs do not touch: this scan is all they cost.
+        n_touch = 0
+        for k in range(k0, k1):
             i = p_i[k]; j = p_j[k]
             dx = s_pos[i, 0] - s_pos[j, 0]; dy = s_pos[i, 1] - s_pos[j, 1]; dz = s_pos[i, 2] - s_pos[j, 2]
             rs = s_rad[i] + s_rad[j]
             if dx * dx + dy * dy + dz * dz < rs * rs:
                 n_touch += 1
-        if n_touch == 0:
-            for k in range(k0, k1):
+            elif p_h[k, 0] != 0.0 or p_h[k, 1] != 0.0 or p_h[k, 2] != 0.0:
                 p_h[k, 0] = 0.0; p_h[k, 1] = 0.0; p_h[k, 2] = 0.0
+        if n_touch == 0:
             continue
         a = s_body[p_i[k0]]
         b = s_body[p_j[k0]]
@@ -95,8 +95,6 @@ def _pair_chunk(c, seg_lo, seg_hi, seg, p_i, p_j, p_h,
             d2 = dx * dx + dy * dy + dz * dz
             rs = ri + rj
             if d2 >= rs * rs:
-                if p_h[k, 0] != 0.0 or p_h[k, 1] != 0.0 or p_h[k, 2] != 0.0:
-                    p_h[k, 0] = 0.0; p_h[k, 1] = 0.0; p_h[k, 2] = 0.0
                 continue
             dist = math.sqrt(d2)
             delta = rs - dist
