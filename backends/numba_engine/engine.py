@@ -14,7 +14,8 @@ there is no per-step Python work.  See the sibling modules for the physics:
   half the skin).
 
 Every kernel exists in a serial and a parallel (``prange`` over a few chunks) form; one
-thread or fewer than ``PARALLEL_MIN_SPHERES`` spheres use the serial ones.  Forces of the
+driver (:func:`advance`) runs either, by the number of chunks: one thread or fewer than
+``PARALLEL_MIN_SPHERES`` spheres use the serial ones.  Forces of the
 chunks go to separate buffers that are summed afterwards, so a run is deterministic for a
 given thread count.  Contact velocities are predicted at the end of the step
 (``v + dt/2 a``), which makes the damping second-order accurate.
@@ -49,7 +50,7 @@ from straw_errors import SceneError, SimulationDiverged
 
 from ..result import RunDiagnostics, RunResult, quaternion_to_matrix
 from ..scene import CylinderWall, MeshWall, PlaneWall, RectangleWall, Scene
-from .forces import MAXC, pair_forces_par, pair_forces_ser, wall_forces_par, wall_forces_ser
+from .forces import MAXC, contact_forces_par, contact_forces_ser
 from .integrate import bodies_par, bodies_ser, update_walls, wall_pose
 from .kernels import beta_from_restitution, effective_moduli
 from .neighbours import (bin_spheres, build_pairs_par, build_pairs_ser, build_wall_candidates, chunk_bounds,
@@ -72,12 +73,12 @@ FP_DOM_LO, FP_DOM_HI = 5, 8
 
 
 @njit(cache=True)
-def _rebuild_ser(S, W, NL, b_first, n_chunks, fp):
+def _rebuild(S, W, NL, b_first, n_chunks, fp):
     """New neighbour lists (sphere pairs, sphere -> wall candidates) with histories carried over."""
     s_body, s_loc, s_rad, s_mat, s_pos, s_ref = S
     w_kind, w_p, w_n, w_r, w_len = W[0], W[4], W[5], W[6], W[7]
     verts, verts_ref, tris, moving = W[10], W[11], W[12], W[14]
-    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk = NL
+    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk, p_touch = NL
     skin = fp[FP_SKIN]
     rmax = 0.0
     rmin = 1e300
@@ -88,19 +89,25 @@ def _rebuild_ser(S, W, NL, b_first, n_chunks, fp):
     n_s = s_pos.shape[0]
     lo, cell, nx, ny, nz = grid_setup(s_pos, cell_min, max(64, 4 * n_s))
     cs, items = bin_spheres(s_pos, lo, cell, nx, ny, nz)
-    pi, pj, key, seg = build_pairs_ser(s_pos, s_rad, s_body, b_first, skin, lo, cell, nx, ny, nz, cs, items,
-                                      p_i.shape[0] + p_i.shape[0] // 4 + 64)
+    if n_chunks > 1:
+        pi, pj, key, seg = build_pairs_par(s_pos, s_rad, s_body, b_first, skin, lo, cell, nx, ny, nz, cs, items,
+                                          p_i.shape[0] + p_i.shape[0] // 4 + 64)
+    else:
+        pi, pj, key, seg = build_pairs_ser(s_pos, s_rad, s_body, b_first, skin, lo, cell, nx, ny, nz, cs, items,
+                                          p_i.shape[0] + p_i.shape[0] // 4 + 64)
     h = transfer_history(p_key, p_i, p_j, p_h, key, pi, pj)
     pch = chunk_bounds(segment_work(seg, pi, pj, s_pos, s_rad), n_chunks) if n_chunks > 1 else chunk_bounds(seg, 1)
     ms, mt = build_wall_candidates(s_pos, s_rad, skin, w_kind, w_p, w_n, w_r, w_len, moving, verts, tris,
                                    lo, cell, nx, ny, nz, cs, items)
     s_ref[:, :] = s_pos
     verts_ref[:, :] = verts
-    return (pi, pj, key, h, seg, pch, ms, mt, b_chunk)
+    return (pi, pj, key, h, seg, pch, ms, mt, b_chunk, np.empty(pi.shape[0], np.int64))
 
 
 @njit(cache=True)
-def _forces_ser(B, S, W, MV, C, BUF, NL, P):
+def _forces(B, S, W, MV, C, BUF, NL, P):
+    """Sphere-sphere and sphere-wall forces into the chunk buffers (one parallel launch for
+    both when there are several chunks), then the wall reactions."""
     b_pos, b_vel, b_q, b_L, b_w, b_mass, b_inertia, b_iso, b_first, b_f, b_t, b_m, b_cmax, b_vp, b_wp = B
     s_body, s_loc, s_rad, s_mat, s_pos, s_ref = S
     (w_kind, w_mat, w_p0, w_n0, w_p, w_n, w_r, w_len, w_vfirst, verts0, verts, verts_ref, tris, tri_wall,
@@ -108,16 +115,23 @@ def _forces_ser(B, S, W, MV, C, BUF, NL, P):
     mv_kind, mv_vel, mv_apt, mv_axis, mv_omega, mv_rate, mv_t, mv_list = MV
     sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount = C
     buf_f, buf_t, buf_m, buf_w, wall_f = BUF
-    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk = NL
+    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk, p_touch = NL
     pair_tab, ip, fp, err = P
-    pair_forces_ser(p_chunk, p_seg, p_i, p_j, p_h, s_pos, s_rad, s_mat, s_body, b_pos, b_vp, b_wp, b_mass,
-                    pair_tab, ip, fp, buf_f, buf_t, buf_m, err)
-    if w_kind.shape[0] > 0:
-        wall_forces_ser(b_chunk, b_first, s_pos, s_rad, s_mat, b_pos, b_vp, b_wp, b_mass,
-                        w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
-                        mv_vel, mv_omega, mv_apt, w_active,
-                        sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
-                        pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_w, err)
+    has_walls = w_kind.shape[0] > 0
+    if p_chunk.shape[0] > 2:
+        contact_forces_par(p_chunk, p_seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad, s_mat, s_body,
+                           b_pos, b_vp, b_wp, b_mass, has_walls, b_chunk, b_first,
+                           w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                           mv_vel, mv_omega, mv_apt, w_active,
+                           sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                           pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_w, err)
+    else:
+        contact_forces_ser(p_chunk, p_seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad, s_mat, s_body,
+                           b_pos, b_vp, b_wp, b_mass, has_walls, b_chunk, b_first,
+                           w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                           mv_vel, mv_omega, mv_apt, w_active,
+                           sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                           pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_w, err)
     for w in range(wall_f.shape[0]):
         for k in range(3):
             v = 0.0
@@ -128,34 +142,41 @@ def _forces_ser(B, S, W, MV, C, BUF, NL, P):
 
 
 @njit(cache=True)
-def _bodies_ser(n_kick, reduce, h, do_drift, dt, B, S, BUF, P, NL):
+def _bodies(n_kick, reduce, h, do_drift, dt, B, S, BUF, P, NL):
     b_pos, b_vel, b_q, b_L, b_w, b_mass, b_inertia, b_iso, b_first, b_f, b_t, b_m, b_cmax, b_vp, b_wp = B
     s_body, s_loc, s_rad, s_mat, s_pos, s_ref = S
     buf_f, buf_t, buf_m, buf_w, wall_f = BUF
     pair_tab, ip, fp, err = P
-    return bodies_ser(NL[8], b_cmax, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_L, b_w, b_mass, b_inertia,
-                      b_iso, b_first, s_loc, s_pos, s_ref, b_f, b_t, b_m, b_vp, b_wp, buf_f, buf_t, buf_m, fp, err)
+    if NL[8].shape[0] > 2:
+        return bodies_par(NL[8], b_cmax, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_L, b_w, b_mass,
+                          b_inertia, b_iso, b_first, s_loc, s_pos, s_ref, b_f, b_t, b_m, b_vp, b_wp, buf_f, buf_t,
+                          buf_m, fp, err)
+    return bodies_ser(NL[8], b_cmax, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_L, b_w, b_mass,
+                      b_inertia, b_iso, b_first, s_loc, s_pos, s_ref, b_f, b_t, b_m, b_vp, b_wp, buf_f, buf_t,
+                      buf_m, fp, err)
 
 
 @njit(cache=True)
-def rebuild_ser(B, S, W, NL, P, n_chunks):
+def rebuild(B, S, W, NL, P, n_chunks):
     """Neighbour lists for the current state (start of a run or of a stage)."""
-    return _rebuild_ser(S, W, NL, B[8], n_chunks, P[2])
+    return _rebuild(S, W, NL, B[8], n_chunks, P[2])
 
 
 @njit(cache=True)
-def prime_ser(B, S, W, MV, C, BUF, NL, P, n_chunks):
+def prime(B, S, W, MV, C, BUF, NL, P, n_chunks):
     """Build the neighbour lists and evaluate the forces of the initial state."""
-    NL = _rebuild_ser(S, W, NL, B[8], n_chunks, P[2])
-    _forces_ser(B, S, W, MV, C, BUF, NL, P)
-    _bodies_ser(1, True, 0.0, False, 0.0, B, S, BUF, P, NL)
+    NL = _rebuild(S, W, NL, B[8], n_chunks, P[2])
+    _forces(B, S, W, MV, C, BUF, NL, P)
+    _bodies(1, True, 0.0, False, 0.0, B, S, BUF, P, NL)
     return NL
 
 
 @njit(cache=True)
-def advance_ser(n_steps, step, stage_step0, B, S, W, MV, C, BUF, NL, P, n_chunks):
+def advance(n_steps, step, stage_step0, B, S, W, MV, C, BUF, NL, P, n_chunks):
     """Advance ``n_steps`` time steps.  Returns ``(step, n_rebuilds, NL)``; stops early with
     ``P[3][0] != 0`` (error code) when the run diverges.
+
+    ``n_chunks > 1`` runs the parallel kernels (``prange`` over the chunks), 1 the serial ones.
 
     Velocity Verlet: the closing half kick of a step and the opening half kick of the next
     are done in the same pass over the bodies as the next drift; the block starts and ends
@@ -170,157 +191,38 @@ def advance_ser(n_steps, step, stage_step0, B, S, W, MV, C, BUF, NL, P, n_chunks
     dt = fp[FP_DT]
     skin = fp[FP_SKIN]
     n_rebuilds = 0
-    n_bodies = B[0].shape[0]
     if n_steps <= 0:
         return step, n_rebuilds, NL
-    ds = _bodies_ser(1, False, 0.5 * dt, True, dt, B, S, BUF, P, NL)
+    ds = _bodies(1, False, 0.5 * dt, True, dt, B, S, BUF, P, NL)
     for k in range(n_steps):
         step += 1
         tau = (step - stage_step0) * dt
         dw = update_walls(tau, moving, w_kind, w_p0, w_n0, w_p, w_n, w_vfirst, verts0, verts, verts_ref,
                           mv_kind, mv_vel, mv_apt, mv_axis, mv_rate, mv_t, w_r0, w_t0, w_rot, w_tr, w_active, tmp)
         if 2.0 * ds > skin or ds + dw > skin:
-            NL = _rebuild_ser(S, W, NL, B[8], n_chunks, fp)
+            NL = _rebuild(S, W, NL, B[8], n_chunks, fp)
             n_rebuilds += 1
-        _forces_ser(B, S, W, MV, C, BUF, NL, P)
-        if err[0] != 0 or k == n_steps - 1:
-            _bodies_ser(1, True, 0.5 * dt, False, 0.0, B, S, BUF, P, NL)
-            if err[0] != 0:
-                err[1] = step
-            break
-        ds = _bodies_ser(2, True, 0.5 * dt, True, dt, B, S, BUF, P, NL)
-        if err[0] != 0:
-            err[1] = step + 1
-            break
-    return step, n_rebuilds, NL
-
-
-@njit(cache=True)
-def _rebuild_par(S, W, NL, b_first, n_chunks, fp):
-    """New neighbour lists (sphere pairs, sphere -> wall candidates) with histories carried over."""
-    s_body, s_loc, s_rad, s_mat, s_pos, s_ref = S
-    w_kind, w_p, w_n, w_r, w_len = W[0], W[4], W[5], W[6], W[7]
-    verts, verts_ref, tris, moving = W[10], W[11], W[12], W[14]
-    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk = NL
-    skin = fp[FP_SKIN]
-    rmax = 0.0
-    rmin = 1e300
-    for s in range(s_rad.shape[0]):
-        rmax = max(rmax, s_rad[s])
-        rmin = min(rmin, s_rad[s])
-    cell_min = max(2.0 * rmax + skin, 2.5 * rmin)
-    n_s = s_pos.shape[0]
-    lo, cell, nx, ny, nz = grid_setup(s_pos, cell_min, max(64, 4 * n_s))
-    cs, items = bin_spheres(s_pos, lo, cell, nx, ny, nz)
-    pi, pj, key, seg = build_pairs_par(s_pos, s_rad, s_body, b_first, skin, lo, cell, nx, ny, nz, cs, items,
-                                      p_i.shape[0] + p_i.shape[0] // 4 + 64)
-    h = transfer_history(p_key, p_i, p_j, p_h, key, pi, pj)
-    pch = chunk_bounds(segment_work(seg, pi, pj, s_pos, s_rad), n_chunks) if n_chunks > 1 else chunk_bounds(seg, 1)
-    ms, mt = build_wall_candidates(s_pos, s_rad, skin, w_kind, w_p, w_n, w_r, w_len, moving, verts, tris,
-                                   lo, cell, nx, ny, nz, cs, items)
-    s_ref[:, :] = s_pos
-    verts_ref[:, :] = verts
-    return (pi, pj, key, h, seg, pch, ms, mt, b_chunk)
-
-
-@njit(cache=True)
-def _forces_par(B, S, W, MV, C, BUF, NL, P):
-    b_pos, b_vel, b_q, b_L, b_w, b_mass, b_inertia, b_iso, b_first, b_f, b_t, b_m, b_cmax, b_vp, b_wp = B
-    s_body, s_loc, s_rad, s_mat, s_pos, s_ref = S
-    (w_kind, w_mat, w_p0, w_n0, w_p, w_n, w_r, w_len, w_vfirst, verts0, verts, verts_ref, tris, tri_wall,
-     moving, w_active, w_rot, w_tr, w_r0, w_t0, tmp) = W
-    mv_kind, mv_vel, mv_apt, mv_axis, mv_omega, mv_rate, mv_t, mv_list = MV
-    sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount = C
-    buf_f, buf_t, buf_m, buf_w, wall_f = BUF
-    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk = NL
-    pair_tab, ip, fp, err = P
-    pair_forces_par(p_chunk, p_seg, p_i, p_j, p_h, s_pos, s_rad, s_mat, s_body, b_pos, b_vp, b_wp, b_mass,
-                    pair_tab, ip, fp, buf_f, buf_t, buf_m, err)
-    if w_kind.shape[0] > 0:
-        wall_forces_par(b_chunk, b_first, s_pos, s_rad, s_mat, b_pos, b_vp, b_wp, b_mass,
-                        w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
-                        mv_vel, mv_omega, mv_apt, w_active,
-                        sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
-                        pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_w, err)
-    for w in range(wall_f.shape[0]):
-        for k in range(3):
-            v = 0.0
-            for c in range(buf_w.shape[0]):
-                v += buf_w[c, w, k]
-                buf_w[c, w, k] = 0.0
-            wall_f[w, k] = v
-
-
-@njit(cache=True)
-def _bodies_par(n_kick, reduce, h, do_drift, dt, B, S, BUF, P, NL):
-    b_pos, b_vel, b_q, b_L, b_w, b_mass, b_inertia, b_iso, b_first, b_f, b_t, b_m, b_cmax, b_vp, b_wp = B
-    s_body, s_loc, s_rad, s_mat, s_pos, s_ref = S
-    buf_f, buf_t, buf_m, buf_w, wall_f = BUF
-    pair_tab, ip, fp, err = P
-    return bodies_par(NL[8], b_cmax, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_L, b_w, b_mass, b_inertia,
-                      b_iso, b_first, s_loc, s_pos, s_ref, b_f, b_t, b_m, b_vp, b_wp, buf_f, buf_t, buf_m, fp, err)
-
-
-@njit(cache=True)
-def rebuild_par(B, S, W, NL, P, n_chunks):
-    """Neighbour lists for the current state (start of a run or of a stage)."""
-    return _rebuild_par(S, W, NL, B[8], n_chunks, P[2])
-
-
-@njit(cache=True)
-def prime_par(B, S, W, MV, C, BUF, NL, P, n_chunks):
-    """Build the neighbour lists and evaluate the forces of the initial state."""
-    NL = _rebuild_par(S, W, NL, B[8], n_chunks, P[2])
-    _forces_par(B, S, W, MV, C, BUF, NL, P)
-    _bodies_par(1, True, 0.0, False, 0.0, B, S, BUF, P, NL)
-    return NL
-
-
-@njit(cache=True)
-def advance_par(n_steps, step, stage_step0, B, S, W, MV, C, BUF, NL, P, n_chunks):
-    """Advance ``n_steps`` time steps.  Returns ``(step, n_rebuilds, NL)``; stops early with
-    ``P[3][0] != 0`` (error code) when the run diverges.
-
-    Velocity Verlet: the closing half kick of a step and the opening half kick of the next
-    are done in the same pass over the bodies as the next drift; the block starts and ends
-    with a half kick, so that positions and velocities are synchronous between calls
-    (records, checks).  Results do not depend on how a run is cut into blocks.
-    """
-    (w_kind, w_mat, w_p0, w_n0, w_p, w_n, w_r, w_len, w_vfirst, verts0, verts, verts_ref, tris, tri_wall,
-     moving, w_active, w_rot, w_tr, w_r0, w_t0, tmp) = W
-    mv_kind, mv_vel, mv_apt, mv_axis, mv_omega, mv_rate, mv_t, mv_list = MV
-    fp = P[2]
-    err = P[3]
-    dt = fp[FP_DT]
-    skin = fp[FP_SKIN]
-    n_rebuilds = 0
-    n_bodies = B[0].shape[0]
-    if n_steps <= 0:
-        return step, n_rebuilds, NL
-    ds = _bodies_par(1, False, 0.5 * dt, True, dt, B, S, BUF, P, NL)
-    for k in range(n_steps):
-        step += 1
-        tau = (step - stage_step0) * dt
-        dw = update_walls(tau, moving, w_kind, w_p0, w_n0, w_p, w_n, w_vfirst, verts0, verts, verts_ref,
-                          mv_kind, mv_vel, mv_apt, mv_axis, mv_rate, mv_t, w_r0, w_t0, w_rot, w_tr, w_active, tmp)
-        if 2.0 * ds > skin or ds + dw > skin:
-            NL = _rebuild_par(S, W, NL, B[8], n_chunks, fp)
-            n_rebuilds += 1
-        elif step % 128 == 0:
+        elif n_chunks > 1 and step % 128 == 0:
             # contacts form and break between rebuilds: rebalance the pair chunks
             pch = chunk_bounds(segment_work(NL[4], NL[0], NL[1], S[4], S[2]), n_chunks)
-            NL = (NL[0], NL[1], NL[2], NL[3], NL[4], pch, NL[6], NL[7], NL[8])
-        _forces_par(B, S, W, MV, C, BUF, NL, P)
+            NL = (NL[0], NL[1], NL[2], NL[3], NL[4], pch, NL[6], NL[7], NL[8], NL[9])
+        _forces(B, S, W, MV, C, BUF, NL, P)
         if err[0] != 0 or k == n_steps - 1:
-            _bodies_par(1, True, 0.5 * dt, False, 0.0, B, S, BUF, P, NL)
+            _bodies(1, True, 0.5 * dt, False, 0.0, B, S, BUF, P, NL)
             if err[0] != 0:
                 err[1] = step
             break
-        ds = _bodies_par(2, True, 0.5 * dt, True, dt, B, S, BUF, P, NL)
+        ds = _bodies(2, True, 0.5 * dt, True, dt, B, S, BUF, P, NL)
         if err[0] != 0:
             err[1] = step + 1
             break
     return step, n_rebuilds, NL
+
+
+# one driver for both: n_chunks selects the serial or parallel kernels (kept names)
+rebuild_ser = rebuild_par = rebuild
+prime_ser = prime_par = prime
+advance_ser = advance_par = advance
 
 
 # --------------------------------------------------------------------------------------
@@ -534,7 +436,7 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
     b_chunk = chunk_bounds(b_first, n_chunks)
     z = np.zeros(0, np.int64)
     st.NL = (z, z.copy(), z.copy(), np.zeros((0, 3)), np.zeros(1, np.int64), np.zeros(n_chunks + 1, np.int64),
-             np.zeros(n_s + 1, np.int64), z.copy(), b_chunk)
+             np.zeros(n_s + 1, np.int64), z.copy(), b_chunk, z.copy())
     rmin = float(s_rad.min()) if n_s else 1.0
     fp = np.zeros(12)
     fp[FP_DT] = scene.resolved_timestep_s()
@@ -679,9 +581,6 @@ class _Run:
                                  for w in scene.walls]
         vtk_interval = rec.vtk_interval_s or rec.interval_s
         self.set_stage(scene.stages[0])
-        prime = prime_par if st.par else prime_ser
-        advance = advance_par if st.par else advance_ser
-        rebuild = rebuild_par if st.par else rebuild_ser
         st.NL = prime(st.B, st.S, tuple(st.W), tuple(st.MV), st.C, st.BUF, st.NL, st.P, st.n_chunks)
         if st.P[3][0] != 0:
             st.P[3][1] = 0

@@ -61,41 +61,49 @@ def _rolling_arm(ax, ay, az, wx, wy, wz, mode):
 
 
 @njit(cache=True, error_model="numpy")
-def _pair_chunk(c, seg_lo, seg_hi, seg, p_i, p_j, p_h,
+def _pair_chunk(c, seg_lo, seg_hi, seg, p_i, p_j, p_key, p_h, p_touch,
                 s_pos, s_rad, s_mat, s_body, b_pos, b_vel, b_w, b_mass,
                 pair_tab, ip, fp, buf_f, buf_t, buf_m, err):
     dt = fp[FP_DT]
     maxov = fp[FP_MAXOV]
     mode = ip[IP_ROLL_MODE]
     clamp = ip[IP_CLAMP] != 0
-    for g in range(seg_lo, seg_hi):
-        k0 = seg[g]
-        k1 = seg[g + 1]
-        # count the touching sphere pairs of this body pair; the histories of the others are
-        # cleared.  Most listed pairs do not touch: this scan is all they cost.
-        n_touch = 0
-        for k in range(k0, k1):
-            i = p_i[k]; j = p_j[k]
-            dx = s_pos[i, 0] - s_pos[j, 0]; dy = s_pos[i, 1] - s_pos[j, 1]; dz = s_pos[i, 2] - s_pos[j, 2]
-            rs = s_rad[i] + s_rad[j]
-            if dx * dx + dy * dy + dz * dz < rs * rs:
-                n_touch += 1
-            elif p_h[k, 0] != 0.0 or p_h[k, 1] != 0.0 or p_h[k, 2] != 0.0:
-                p_h[k, 0] = 0.0; p_h[k, 1] = 0.0; p_h[k, 2] = 0.0
-        if n_touch == 0:
-            continue
+    k_lo = seg[seg_lo]
+    k_hi = seg[seg_hi]
+    # pass 1: the touching pairs of the chunk (in list order) go to p_touch[k_lo:]; the
+    # histories of the others are cleared.  Most listed pairs do not touch: this scan is all
+    # they cost.
+    n_t = k_lo
+    for k in range(k_lo, k_hi):
+        i = p_i[k]; j = p_j[k]
+        dx = s_pos[i, 0] - s_pos[j, 0]; dy = s_pos[i, 1] - s_pos[j, 1]; dz = s_pos[i, 2] - s_pos[j, 2]
+        rs = s_rad[i] + s_rad[j]
+        if dx * dx + dy * dy + dz * dz < rs * rs:
+            p_touch[n_t] = k
+            n_t += 1
+        elif p_h[k, 0] != 0.0 or p_h[k, 1] != 0.0 or p_h[k, 2] != 0.0:
+            p_h[k, 0] = 0.0; p_h[k, 1] = 0.0; p_h[k, 2] = 0.0
+    # pass 2: the touching pairs of one body pair are consecutive (the list is sorted by body
+    # pair); their number is the damping share
+    u = k_lo
+    while u < n_t:
+        key = p_key[p_touch[u]]
+        v = u + 1
+        while v < n_t and p_key[p_touch[v]] == key:
+            v += 1
+        n_touch = v - u
+        k0 = p_touch[u]
         a = s_body[p_i[k0]]
         b = s_body[p_j[k0]]
         ma = b_mass[a]; mb = b_mass[b]
         m_star = ma * mb / (ma + mb) / n_touch
-        for k in range(k0, k1):
+        for t in range(u, v):
+            k = p_touch[t]
             i = p_i[k]; j = p_j[k]
             dx = s_pos[i, 0] - s_pos[j, 0]; dy = s_pos[i, 1] - s_pos[j, 1]; dz = s_pos[i, 2] - s_pos[j, 2]
             ri = s_rad[i]; rj = s_rad[j]
             d2 = dx * dx + dy * dy + dz * dz
             rs = ri + rj
-            if d2 >= rs * rs:
-                continue
             dist = math.sqrt(d2)
             delta = rs - dist
             if delta > maxov * min(ri, rj):
@@ -132,24 +140,7 @@ def _pair_chunk(c, seg_lo, seg_hi, seg, p_i, p_j, p_h,
             if mur > 0.0 and fn > 0.0:
                 buf_m[c, a] += mur * fn * _rolling_arm(aax, aay, aaz, wax, way, waz, mode)
                 buf_m[c, b] += mur * fn * _rolling_arm(bax, bay, baz, wbx, wby, wbz, mode)
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def pair_forces_par(p_chunk, seg, p_i, p_j, p_h, s_pos, s_rad, s_mat, s_body, b_pos, b_vel, b_w, b_mass,
-                    pair_tab, ip, fp, buf_f, buf_t, buf_m, err):
-    nc = p_chunk.shape[0] - 1
-    for c in prange(nc):
-        _pair_chunk(c, p_chunk[c], p_chunk[c + 1], seg, p_i, p_j, p_h, s_pos, s_rad, s_mat, s_body,
-                    b_pos, b_vel, b_w, b_mass, pair_tab, ip, fp, buf_f, buf_t, buf_m, err)
-
-
-@njit(cache=True, error_model="numpy")
-def pair_forces_ser(p_chunk, seg, p_i, p_j, p_h, s_pos, s_rad, s_mat, s_body, b_pos, b_vel, b_w, b_mass,
-                    pair_tab, ip, fp, buf_f, buf_t, buf_m, err):
-    nc = p_chunk.shape[0] - 1
-    for c in range(nc):
-        _pair_chunk(c, p_chunk[c], p_chunk[c + 1], seg, p_i, p_j, p_h, s_pos, s_rad, s_mat, s_body,
-                    b_pos, b_vel, b_w, b_mass, pair_tab, ip, fp, buf_f, buf_t, buf_m, err)
+        u = v
 
 
 # --------------------------------------------------------------------------------------
@@ -359,31 +350,60 @@ def _wall_chunk(c, b_lo, b_hi, b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, 
                     wcount[c, c_wall[s, k]] = 0
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def wall_forces_par(b_chunk, b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, b_mass,
-                    w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
-                    mv_vel, mv_omega, mv_apt, w_active,
-                    sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
-                    pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_w, err):
-    nc = b_chunk.shape[0] - 1
-    for c in prange(nc):
-        _wall_chunk(c, b_chunk[c], b_chunk[c + 1], b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, b_mass,
-                    w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
-                    mv_vel, mv_omega, mv_apt, w_active,
-                    sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
-                    pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_w, err)
+# --------------------------------------------------------------------------------------
+# both loops, chunk by chunk
+# --------------------------------------------------------------------------------------
 
 
 @njit(cache=True, error_model="numpy")
-def wall_forces_ser(b_chunk, b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, b_mass,
-                    w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
-                    mv_vel, mv_omega, mv_apt, w_active,
-                    sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
-                    pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_w, err):
-    nc = b_chunk.shape[0] - 1
-    for c in range(nc):
+def _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad, s_mat, s_body,
+                   b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
+                   w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                   mv_vel, mv_omega, mv_apt, w_active,
+                   sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                   pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_w, err):
+    _pair_chunk(c, p_chunk[c], p_chunk[c + 1], seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad, s_mat, s_body,
+                b_pos, b_vel, b_w, b_mass, pair_tab, ip, fp, buf_f, buf_t, buf_m, err)
+    if has_walls:
         _wall_chunk(c, b_chunk[c], b_chunk[c + 1], b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, b_mass,
                     w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
                     mv_vel, mv_omega, mv_apt, w_active,
                     sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
                     pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_w, err)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def contact_forces_par(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad, s_mat, s_body,
+                       b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
+                       w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                       mv_vel, mv_omega, mv_apt, w_active,
+                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                       pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_w, err):
+    """Sphere-sphere (pair chunk c) and sphere-wall (body chunk c) forces into buffer c, the
+    chunks in parallel: one parallel launch per step for all contacts."""
+    nc = p_chunk.shape[0] - 1
+    for c in prange(nc):
+        _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad, s_mat, s_body,
+                       b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
+                       w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                       mv_vel, mv_omega, mv_apt, w_active,
+                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                       pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_w, err)
+
+
+@njit(cache=True, error_model="numpy")
+def contact_forces_ser(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad, s_mat, s_body,
+                       b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
+                       w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                       mv_vel, mv_omega, mv_apt, w_active,
+                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                       pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_w, err):
+    """Serial :func:`contact_forces_par`."""
+    nc = p_chunk.shape[0] - 1
+    for c in range(nc):
+        _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad, s_mat, s_body,
+                       b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
+                       w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                       mv_vel, mv_omega, mv_apt, w_active,
+                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                       pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_w, err)
