@@ -973,8 +973,13 @@ def _pile_run(data: ReportData) -> tuple[StepData, dict, str] | None:
     return None
 
 
-def _pile_positions(run: Mapping, out: Path, log) -> tuple[np.ndarray, np.ndarray, dict, str]:
-    """Sphere centres and radii (m) of the final pile, from the cache or by re-running the run."""
+def _pile_positions(run: Mapping, out: Path, log, execution_options: Mapping | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, dict, str]:
+    """Sphere centres and radii (m) of the final pile, from the cache or by re-running the run.
+
+    ``execution_options`` are the campaign's backend options that do not change results
+    (``threads``, ...; not part of the stored run): the re-run uses them as the campaign's
+    workers did (the engine's default of all cores oversubscribes a machine that is busy)."""
     cache = out / f"pile_{run['run_key']}.npz"
     if cache.is_file():
         with np.load(cache) as z:
@@ -984,7 +989,7 @@ def _pile_positions(run: Mapping, out: Path, log) -> tuple[np.ndarray, np.ndarra
     from ..campaign.runner import make_backend
     from ..virtual import get_test
 
-    backend = make_backend(run["backend"], run.get("backend_options") or {})
+    backend = make_backend(run["backend"], {**(run.get("backend_options") or {}), **dict(execution_options or {})})
     version = str(backend.version())
     if version != run["backend_version"]:
         raise DataError(f"backend {run['backend']} here is version {version!r}, the stored run used "
@@ -1012,7 +1017,11 @@ def _pile_block(w: _Writer, data: ReportData, pile: bool, log) -> str:
         return "\n".join(out)
     sd, run, which = found
     try:
-        c, r, meta, how = _pile_positions(run, w.out, log)
+        from ..campaign.runner import EXECUTION_ONLY_BACKEND_OPTIONS
+
+        execution = {k: v for k, v in (data.campaign.backend_options or {}).items()
+                     if k in EXECUTION_ONLY_BACKEND_OPTIONS} if data.campaign.backend == run["backend"] else {}
+        c, r, meta, how = _pile_positions(run, w.out, log, execution)
         from ..aor import angle_from_image, angle_from_positions, render_side_view
 
         R = meta["base_radius_m"]
