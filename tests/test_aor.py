@@ -228,9 +228,9 @@ def test_positions_options(sphere_pile):
     assert res3.profiles[45.0].distance_m.max() < 0.052
 
 
-def test_positions_direction_convention():
-    # a pile whose flank falls at 30 deg towards +x and at 40 deg in every other direction:
-    # centres below h - sqrt((k x)^2 + y^2) tan(40 deg), k = tan 30 / tan 40 for x > 0
+def _pile_30_towards_x():
+    """A pile whose flank falls at 30 deg towards +x and at 40 deg in every other direction:
+    centres below h - sqrt((k x)^2 + y^2) tan(40 deg), k = tan 30 / tan 40 for x > 0."""
     rng = np.random.default_rng(2)
     t40 = math.tan(math.radians(40.0))
     k = math.tan(math.radians(30.0)) / t40
@@ -238,6 +238,11 @@ def test_positions_direction_convention():
     p = rng.uniform([-0.04, -0.04, 0.0], [0.04 / k, 0.04, h], size=(60000, 3))
     xs = np.where(p[:, 0] > 0, k * p[:, 0], p[:, 0])
     p = p[p[:, 2] <= h - np.hypot(xs, p[:, 1]) * t40][:12000]
+    return p
+
+
+def test_positions_direction_convention():
+    p = _pile_30_towards_x()
     r = np.full(len(p), 0.8e-3)
     res = angle_from_positions(p, r, base_centre_m=(0.0, 0.0))
     assert res.directional_deg[0.0] == pytest.approx(30.0, abs=2.0)
@@ -282,14 +287,7 @@ def test_silhouettes_recover_cone_angle_and_match_the_image(sphere_pile):
 
 
 def test_silhouettes_face_the_right_directions():
-    # the pile of test_positions_direction_convention: 30 deg towards +x, 40 deg elsewhere
-    rng = np.random.default_rng(2)
-    t40 = math.tan(math.radians(40.0))
-    k = math.tan(math.radians(30.0)) / t40
-    h = 0.04 * t40
-    p = rng.uniform([-0.04, -0.04, 0.0], [0.04 / k, 0.04, h], size=(60000, 3))
-    xs = np.where(p[:, 0] > 0, k * p[:, 0], p[:, 0])
-    p = p[p[:, 2] <= h - np.hypot(xs, p[:, 1]) * t40][:12000]
+    p = _pile_30_towards_x()  # 30 deg towards +x, 40 deg elsewhere
     res = angle_from_silhouettes(p, np.full(len(p), 0.8e-3), view_directions_deg=(90.0,))
     assert set(res.directional_deg) == {0.0, 180.0}
     assert res.directional_deg[0.0] == pytest.approx(30.0, abs=2.0)
