@@ -111,7 +111,9 @@ steps:
   #    point is the one closest to the design centre.  Verification: 3 seeded repeats.
   - name: mu_2
     test: lifting-cylinder
-    options: {n_straws: 500, lift_speed_m_s: 0.05, fill_max_s: 1.0, settle_max_s: 1.0}
+    # 2.5 mm profile bins: at the default (one sphere diameter) the flanks of these heaps
+    # (about 28 mm high) held 2-3 profile points and runs failed the fit (measured)
+    options: {n_straws: 500, lift_speed_m_s: 0.05, fill_max_s: 1.0, settle_max_s: 1.0, profile_bin_mm: 2.5}
     factors:
       # wider and lower than the study's pre-simulated ranges (0.35-0.45, 0.06-0.08): the
       # built-in engine's heaps are steeper than LIGGGHTS' (README, "Agreement"), and over
