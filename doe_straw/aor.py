@@ -717,7 +717,15 @@ def angle_from_silhouettes(
     if base_radius_m is not None:
         base_r = _float_param(base_radius_m, "base_radius_m", func, low=0.0, low_open=True,
                               accepted="a float > 0, m")
-        cx, cy = (0.0, 0.0) if base_centre_m is None else (float(v) for v in base_centre_m)
+        try:
+            cx, cy = (0.0, 0.0) if base_centre_m is None else (float(v) for v in base_centre_m)
+        except (TypeError, ValueError):
+            cx = cy = math.nan
+        if not (math.isfinite(cx) and math.isfinite(cy)):
+            raise ConfigError(
+                f"The 'base_centre_m' parameter of {func} must be a pair (x, y) of finite "
+                f"floats, m. Got {base_centre_m!r} instead."
+            )
         keep &= np.hypot(c[:, 0] - cx, c[:, 1] - cy) <= base_r
     if keep.sum() < 3:
         raise DataError(f"{func}: {int(keep.sum())} spheres lie on the base; at least 3 are needed.")
@@ -759,7 +767,7 @@ def angle_from_silhouettes(
         angle_deg=float(np.mean(list(angles.values()))),
         directional_deg=angles,
         profiles=profiles,
-        base_centre_m=tuple(float(v) for v in (base_centre_m or (0.0, 0.0))),
+        base_centre_m=(0.0, 0.0) if base_centre_m is None else tuple(float(v) for v in base_centre_m),
         base_z_m=base_z,
         apex_height_m=apex_z - base_z,
         bin_width_m=step,

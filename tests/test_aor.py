@@ -298,6 +298,7 @@ def test_silhouettes_face_the_right_directions():
     ({"view_directions_deg": ()}, "view_directions_deg"),
     ({"bin_width_m": 0.0}, "bin_width_m"),
     ({"base_z_m": 1.0}, "spheres lie on the base"),
+    ({"base_centre_m": "x", "base_radius_m": 0.05}, "base_centre_m"),
 ])
 def test_silhouettes_bad_input(sphere_pile, kwargs, match):
     centres, radii = sphere_pile
