@@ -8,10 +8,10 @@
 # Sized for a 2-core laptop: two worker processes of one Numba thread each; the expensive
 # bulk tests are reduced through their options (lifting cylinder: 500 straws instead of the
 # ~1000 that fill the 100 x 65 mm tube, lifted at 0.05 m/s instead of the study's 0.001 m/s;
-# side-plate boxes of about 3 straw lengths, fewer spheres per long straw).  NOT TIMED: the
-# Numba engine was still being written when this file was made; expect the collision and
-# friction steps to take minutes and the lifting-cylinder and side-plate steps most of the
-# time.  Kill it at any moment and run the same command again: it resumes.
+# side-plate boxes of about 3 straw lengths, fewer spheres per long straw).  Measured on a
+# shared 2-core machine (load about 4): about 33 min in all, of which the single-body steps
+# 1 min, the lifting-cylinder CCD 24 min and the side plate 8 min (README).  Kill it at any
+# moment and run the same command again: it resumes.
 #
 # Faster lifting is cheaper but can change the angle of repose (BRIEF §3.5): check it by
 # running the verification of step mu_2 at another lift_speed_m_s.
