@@ -1022,18 +1022,13 @@ def _pile_block(w: _Writer, data: ReportData, pile: bool, log) -> str:
         execution = {k: v for k, v in (data.campaign.backend_options or {}).items()
                      if k in EXECUTION_ONLY_BACKEND_OPTIONS} if data.campaign.backend == run["backend"] else {}
         c, r, meta, how = _pile_positions(run, w.out, log, execution)
-        from ..aor import angle_from_image, angle_from_positions, angle_from_silhouettes, render_side_view
+        from ..aor import angle_from_image, render_side_view
+        from ..virtual.repose import LiftingCylinderTest
 
         R = meta["base_radius_m"]
         keep = (c[:, 2] > -0.005) & (np.hypot(c[:, 0], c[:, 1]) <= R + 0.005)
-        # measured as the run measured it (its profile options), so that it reproduces the stored angle
-        opts = run.get("options") or {}
-        bin_m = float(opts.get("profile_bin_mm", 0.0) or 0.0) * 1e-3 or None
-        if opts.get("profile_method", "slabs") == "silhouettes":
-            res = angle_from_silhouettes(c[keep], r[keep], base_z_m=0.0, bin_width_m=bin_m)
-        else:
-            res = angle_from_positions(c[keep], r[keep], base_centre_m=(0.0, 0.0), base_z_m=0.0,
-                                       base_radius_m=R, bin_width_m=bin_m)
+        # measured as the test measured it (its profile options): reproduces the stored angle
+        res = LiftingCylinderTest.measure_pile(c[keep], r[keep], R, run.get("options") or {})
         image, img_res, img_note = None, None, ""
         try:
             image, _ = render_side_view(c[keep], r[keep], base_z_m=0.0,

@@ -13,6 +13,7 @@ import numpy as np
 
 from backends.scene import (AtRest, CylinderRegion, CylinderWall, BoxRegion, Fill, Motion, PlaneWall,
                             Record, RectangleWall, Scene, Stage)
+from ..errors import DataError
 from .base import Option, VirtualTest, register
 
 # kinetic energy per body below which a settling heap counts as at rest, J
@@ -113,20 +114,25 @@ class LiftingCylinderTest(VirtualTest):
             meta={"base_centre_xy_m": (0.0, 0.0), "base_z_m": 0.0, "base_radius_m": R},
         )
 
-    def analyse(self, scene, result, opts):
+    @staticmethod
+    def measure_pile(centres_m, radii_m, base_radius_m: float, opts):
+        """The angle of repose of the spheres on the disc, by the test's profile options
+        (``profile_method``, ``profile_bin_mm``); a :class:`doe_straw.aor.ReposeResult`."""
         from ..aor import angle_from_positions, angle_from_silhouettes
 
+        bin_m = float(opts.get("profile_bin_mm", 0.0) or 0.0) * 1e-3 or None
+        if opts.get("profile_method", "slabs") == "silhouettes":
+            return angle_from_silhouettes(centres_m, radii_m, base_z_m=0.0, bin_width_m=bin_m)
+        return angle_from_positions(centres_m, radii_m, base_centre_m=(0.0, 0.0), base_z_m=0.0,
+                                    base_radius_m=base_radius_m, bin_width_m=bin_m)
+
+    def analyse(self, scene, result, opts):
         c, r, _ = result.sphere_positions_m(scene.templates)
         R = scene.meta["base_radius_m"]
         keep = (c[:, 2] > -0.005) & (np.hypot(c[:, 0], c[:, 1]) <= R + 0.005)
         n_bodies = result.n_bodies
         body_z = result.final_positions_m[:, 2]
-        bin_m = opts.get("profile_bin_mm", 0.0) * 1e-3 or None
-        if opts.get("profile_method", "slabs") == "silhouettes":
-            res = angle_from_silhouettes(c[keep], r[keep], base_z_m=0.0, bin_width_m=bin_m)
-        else:
-            res = angle_from_positions(c[keep], r[keep], base_centre_m=(0.0, 0.0), base_z_m=0.0,
-                                       base_radius_m=R, bin_width_m=bin_m)
+        res = self.measure_pile(c[keep], r[keep], R, opts)
         out = {"angle_of_repose_deg": res.angle_deg}
         for d, a in res.directional_deg.items():
             out[f"angle_of_repose_{int(round(float(d)))}_deg"] = a
@@ -222,8 +228,6 @@ class SidePlateTest(VirtualTest):
         # rose (33.5 deg at mu_s 0.6 against 35.4 at 0.2; with the runout 34.1 and 27.9)
         keep = (c[:, 0] >= 0.0) & (c[:, 2] > -0.005)
         if not np.any(c[keep, 0] - r[keep] > Lb):
-            from straw_errors import DataError
-
             raise DataError(
                 f"No straw flowed out of the side-plate box (no sphere beyond the plate at "
                 f"x = {Lb * 1e3:.4g} mm): the slope left is the fill's own surface. The bed held "
