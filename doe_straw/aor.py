@@ -678,7 +678,9 @@ def angle_from_silhouettes(
     base_z_m : float, optional
         Base level, m: spheres whose centre lies below it are left out.
     bin_width_m : float, optional
-        Sampling step of the silhouette, m.  Default: a quarter of the mean sphere radius.
+        Sampling step of the silhouette, m.  Default: a tenth of the mean sphere radius,
+        about the pixel size of a photo of a pile (a coarser step can miss the lowest point
+        of a flank, which moves the flank window; docs/validation.md, section 4.4).
     exclude_top_fraction, exclude_toe_fraction : float, optional
         The flank window, as in :func:`angle_from_image` (defaults the same).
     base_centre_m, base_radius_m : optional
@@ -702,7 +704,7 @@ def angle_from_silhouettes(
     c, r = _spheres(centres_m, radii_m, func)
     top, toe = _fractions(exclude_top_fraction, exclude_toe_fraction, func)
     base_z = _float_param(base_z_m, "base_z_m", func)
-    step = 0.25 * float(r.mean()) if bin_width_m is None else _float_param(
+    step = 0.1 * float(r.mean()) if bin_width_m is None else _float_param(
         bin_width_m, "bin_width_m", func, low=0.0, low_open=True, accepted="a float > 0, m")
     try:
         views = [float(d) for d in np.atleast_1d(np.asarray(view_directions_deg, dtype=float))]

@@ -275,7 +275,7 @@ def test_silhouettes_recover_cone_angle_and_match_the_image(sphere_pile):
     # reference: the 35 deg cone the centres were drawn in; same tolerance as the slabs
     assert res.angle_deg == pytest.approx(35.0, abs=1.5)
     assert set(res.directional_deg) == {0.0, 90.0, 180.0, 270.0}
-    assert res.bin_width_m == pytest.approx(0.25 * radii.mean())
+    assert res.bin_width_m == pytest.approx(0.1 * radii.mean())  # the documented default step
     for prof in res.profiles.values():
         assert prof.fit.slope < 0 and prof.distance_m.min() >= 0.0
     # the image of the same view measures the same silhouette: flank by flank

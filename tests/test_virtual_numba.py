@@ -285,6 +285,17 @@ def _image_and_positions(out):
     return img, sil.angle_deg, slab.angle_deg
 
 
+@pytest.mark.parametrize("mu_s, mu_r", [(0.2, 0.07), (0.6, 0.07), (0.4, 0.02), (0.4, 0.15)])
+def test_image_method_agrees_with_positions_on_reduced_simulated_piles(mu_s, mu_r):
+    # the four piles of the trend test above (250 straws, 60 mm disc, 4-5 spheres high),
+    # rendered in two side views and measured as photos, against the silhouettes computed
+    # exactly from the sphere positions (issue 4 item 5: within 1.5 deg).  Sampled at 0.69 mm
+    # (the silhouettes' earlier default step) against 0.25 mm pixels, two of them differed
+    # by 4.0 and 4.7 deg (docs/validation.md section 4.4)
+    img, sil, _ = _image_and_positions(_repose("lifting-cylinder", mu_s, mu_r, tuple(sorted(CYL_SMALL.items()))))
+    assert img == pytest.approx(sil, abs=1.5)
+
+
 @pytest.mark.slow
 def test_image_method_agrees_with_positions_on_simulated_pile():
     # full-size pile (1000 straws); measured before the silhouettes existed: image 39.75 deg,

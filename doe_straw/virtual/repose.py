@@ -73,7 +73,7 @@ class LiftingCylinderTest(VirtualTest):
         Option("n_spheres", 0, "spheres per straw (0: the material default)", 0, 200),
         Option("seed", 0, "seed of the random fill", 0, 2**31 - 1),
         Option("profile_bin_mm", 0.0, "bin width of the surface profiles, mm (0: the mean sphere diameter; "
-               "silhouettes: a quarter of the mean sphere radius); a finer bin for a pile only a few straws "
+               "silhouettes: a tenth of the mean sphere radius); a finer bin for a pile only a few straws "
                "across", 0.0, 100.0),
         Option("profile_method", "slabs", "surface profiles: 'slabs' (sections through the centre in four "
                "directions) or 'silhouettes' (two perpendicular side views, as a camera sees the pile)",
