@@ -78,7 +78,7 @@ def _rebuild(S, W, NL, b_first, n_chunks, fp):
     s_body, s_loc, s_rad, s_mat, s_pos, s_ref = S
     w_kind, w_p, w_n, w_r, w_len = W[0], W[4], W[5], W[6], W[7]
     verts, verts_ref, tris, moving = W[10], W[11], W[12], W[14]
-    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk, p_touch = NL
+    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk, p_touch, p_flag = NL
     skin = fp[FP_SKIN]
     rmax = 0.0
     rmin = 1e300
@@ -101,7 +101,11 @@ def _rebuild(S, W, NL, b_first, n_chunks, fp):
                                    lo, cell, nx, ny, nz, cs, items)
     s_ref[:, :] = s_pos
     verts_ref[:, :] = verts
-    return (pi, pj, key, h, seg, pch, ms, mt, b_chunk, np.empty(pi.shape[0], np.int64))
+    flag = np.zeros(pi.shape[0], np.uint8)
+    for k in range(pi.shape[0]):
+        if h[k, 0] != 0.0 or h[k, 1] != 0.0 or h[k, 2] != 0.0:
+            flag[k] = 1
+    return (pi, pj, key, h, seg, pch, ms, mt, b_chunk, np.empty(pi.shape[0], np.int64), flag)
 
 
 @njit(cache=True)
@@ -115,18 +119,18 @@ def _forces(B, S, W, MV, C, BUF, NL, P):
     mv_kind, mv_vel, mv_apt, mv_axis, mv_omega, mv_rate, mv_t, mv_list = MV
     sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount = C
     buf_f, buf_t, buf_m, buf_w, wall_f = BUF
-    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk, p_touch = NL
+    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk, p_touch, p_flag = NL
     pair_tab, ip, fp, err = P
     has_walls = w_kind.shape[0] > 0
     if p_chunk.shape[0] > 2:
-        contact_forces_par(p_chunk, p_seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad, s_mat, s_body,
+        contact_forces_par(p_chunk, p_seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
                            b_pos, b_vp, b_wp, b_mass, has_walls, b_chunk, b_first,
                            w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
                            mv_vel, mv_omega, mv_apt, w_active,
                            sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
                            pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_w, err)
     else:
-        contact_forces_ser(p_chunk, p_seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad, s_mat, s_body,
+        contact_forces_ser(p_chunk, p_seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
                            b_pos, b_vp, b_wp, b_mass, has_walls, b_chunk, b_first,
                            w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
                            mv_vel, mv_omega, mv_apt, w_active,
@@ -205,7 +209,7 @@ def advance(n_steps, step, stage_step0, B, S, W, MV, C, BUF, NL, P, n_chunks):
         elif n_chunks > 1 and step % 128 == 0:
             # contacts form and break between rebuilds: rebalance the pair chunks
             pch = chunk_bounds(segment_work(NL[4], NL[0], NL[1], S[4], S[2]), n_chunks)
-            NL = (NL[0], NL[1], NL[2], NL[3], NL[4], pch, NL[6], NL[7], NL[8], NL[9])
+            NL = (NL[0], NL[1], NL[2], NL[3], NL[4], pch, NL[6], NL[7], NL[8], NL[9], NL[10])
         _forces(B, S, W, MV, C, BUF, NL, P)
         if err[0] != 0 or k == n_steps - 1:
             _bodies(1, True, 0.5 * dt, False, 0.0, B, S, BUF, P, NL)
@@ -436,7 +440,7 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
     b_chunk = chunk_bounds(b_first, n_chunks)
     z = np.zeros(0, np.int64)
     st.NL = (z, z.copy(), z.copy(), np.zeros((0, 3)), np.zeros(1, np.int64), np.zeros(n_chunks + 1, np.int64),
-             np.zeros(n_s + 1, np.int64), z.copy(), b_chunk, z.copy())
+             np.zeros(n_s + 1, np.int64), z.copy(), b_chunk, z.copy(), np.zeros(0, np.uint8))
     rmin = float(s_rad.min()) if n_s else 1.0
     fp = np.zeros(12)
     fp[FP_DT] = scene.resolved_timestep_s()

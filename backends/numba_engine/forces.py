@@ -61,7 +61,7 @@ def _rolling_arm(ax, ay, az, wx, wy, wz, mode):
 
 
 @njit(cache=True, error_model="numpy")
-def _pair_chunk(c, seg_lo, seg_hi, seg, p_i, p_j, p_key, p_h, p_touch,
+def _pair_chunk(c, seg_lo, seg_hi, seg, p_i, p_j, p_key, p_h, p_touch, p_flag,
                 s_pos, s_rad, s_mat, s_body, b_pos, b_vel, b_w, b_mass,
                 pair_tab, ip, fp, buf_f, buf_t, buf_m, err):
     dt = fp[FP_DT]
@@ -72,7 +72,9 @@ def _pair_chunk(c, seg_lo, seg_hi, seg, p_i, p_j, p_key, p_h, p_touch,
     k_hi = seg[seg_hi]
     # pass 1: the touching pairs of the chunk (in list order) go to p_touch[k_lo:]; the
     # histories of the others are cleared.  Most listed pairs do not touch: this scan is all
-    # they cost.
+    # they cost.  ``p_flag[k]`` is 0 only where the history is zero (set for the pairs touching
+    # at the last step, and at a rebuild for the histories carried over), so the scan reads
+    # one byte of a pair that does not touch instead of its history.
     n_t = k_lo
     for k in range(k_lo, k_hi):
         i = p_i[k]; j = p_j[k]
@@ -81,8 +83,10 @@ def _pair_chunk(c, seg_lo, seg_hi, seg, p_i, p_j, p_key, p_h, p_touch,
         if dx * dx + dy * dy + dz * dz < rs * rs:
             p_touch[n_t] = k
             n_t += 1
-        elif p_h[k, 0] != 0.0 or p_h[k, 1] != 0.0 or p_h[k, 2] != 0.0:
+            p_flag[k] = 1
+        elif p_flag[k] != 0:
             p_h[k, 0] = 0.0; p_h[k, 1] = 0.0; p_h[k, 2] = 0.0
+            p_flag[k] = 0
     # pass 2: the touching pairs of one body pair are consecutive (the list is sorted by body
     # pair); their number is the damping share
     u = k_lo
@@ -356,13 +360,13 @@ def _wall_chunk(c, b_lo, b_hi, b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, 
 
 
 @njit(cache=True, error_model="numpy")
-def _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad, s_mat, s_body,
+def _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
                    b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
                    w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
                    mv_vel, mv_omega, mv_apt, w_active,
                    sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
                    pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_w, err):
-    _pair_chunk(c, p_chunk[c], p_chunk[c + 1], seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad, s_mat, s_body,
+    _pair_chunk(c, p_chunk[c], p_chunk[c + 1], seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
                 b_pos, b_vel, b_w, b_mass, pair_tab, ip, fp, buf_f, buf_t, buf_m, err)
     if has_walls:
         _wall_chunk(c, b_chunk[c], b_chunk[c + 1], b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, b_mass,
@@ -373,7 +377,7 @@ def _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad,
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def contact_forces_par(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad, s_mat, s_body,
+def contact_forces_par(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
                        b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
                        w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
                        mv_vel, mv_omega, mv_apt, w_active,
@@ -383,7 +387,7 @@ def contact_forces_par(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad
     chunks in parallel: one parallel launch per step for all contacts."""
     nc = p_chunk.shape[0] - 1
     for c in prange(nc):
-        _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad, s_mat, s_body,
+        _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
                        b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
                        w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
                        mv_vel, mv_omega, mv_apt, w_active,
@@ -392,7 +396,7 @@ def contact_forces_par(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad
 
 
 @njit(cache=True, error_model="numpy")
-def contact_forces_ser(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad, s_mat, s_body,
+def contact_forces_ser(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
                        b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
                        w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
                        mv_vel, mv_omega, mv_apt, w_active,
@@ -401,7 +405,7 @@ def contact_forces_ser(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad
     """Serial :func:`contact_forces_par`."""
     nc = p_chunk.shape[0] - 1
     for c in range(nc):
-        _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, s_pos, s_rad, s_mat, s_body,
+        _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
                        b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
                        w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
                        mv_vel, mv_omega, mv_apt, w_active,
