@@ -181,11 +181,14 @@ def detect_wall_contacts(lo, hi, s_pos, s_rad, w_kind, w_p, w_n, w_r, w_len, ver
     """
     n_mv = mv_list.shape[0]
     for s in range(lo, hi):
+        q0 = m_start[s]
+        q1 = m_start[s + 1]
+        if q0 == q1 and n_mv == 0:  # no wall near (most spheres)
+            c_cnt[s] = 0
+            continue
         x = s_pos[s, 0]; y = s_pos[s, 1]; z = s_pos[s, 2]
         r = s_rad[s]
         n_c = 0
-        q0 = m_start[s]
-        q1 = m_start[s + 1]
         qt = q0
         while qt < q1 and m_tri[qt] < 0:
             qt += 1
@@ -268,21 +271,23 @@ def _wall_chunk(c, b_lo, b_hi, b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, 
     detect_wall_contacts(b_first[b_lo], b_first[b_hi], s_pos, s_rad, w_kind, w_p, w_n, w_r, w_len, verts, tris,
                          tri_wall, m_start, m_tri, mv_list, c_wall, c_n, c_d, c_p, c_face, c_cnt)
     for bb in range(b_lo, b_hi):
-        if c_cnt[b_first[bb]] == 0 and b_first[bb + 1] - b_first[bb] == 1:
-            # a lone sphere touching no wall: just forget its wall histories
-            s0 = b_first[bb]
-            for j in range(MAXC):
-                if sl_wall[s0, j] != -1:
-                    sl_wall[s0, j] = -1
-            continue
         s0 = b_first[bb]
         s1 = b_first[bb + 1]
         any_c = False
         for s in range(s0, s1):
+            if c_cnt[s] != 0:
+                any_c = True
+        if not any_c:
+            # a body touching no wall: just forget its wall histories
+            for s in range(s0, s1):
+                for j in range(MAXC):
+                    if sl_wall[s, j] != -1:
+                        sl_wall[s, j] = -1
+            continue
+        for s in range(s0, s1):
             n_c = c_cnt[s]
             for k in range(n_c):
                 wcount[c, c_wall[s, k]] += 1
-                any_c = True
         mb = b_mass[bb]
         wx = b_w[bb, 0]; wy = b_w[bb, 1]; wz = b_w[bb, 2]
         for s in range(s0, s1):
