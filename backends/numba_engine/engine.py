@@ -105,7 +105,7 @@ def _rebuild(S, W, NL, b_first, n_chunks, fp):
     for k in range(pi.shape[0]):
         if h[k, 0] != 0.0 or h[k, 1] != 0.0 or h[k, 2] != 0.0:
             flag[k] = 1
-    return (pi, pj, key, h, seg, pch, ms, mt, b_chunk, np.empty(pi.shape[0], np.int64), flag)
+    return (pi, pj, key, h, seg, pch, ms, mt, b_chunk, np.empty(pi.shape[0], np.int32), flag)
 
 
 @njit(cache=True)
@@ -439,8 +439,9 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
     st.BUF = bufs + (np.zeros((n_chunks, n_w, 3)), np.zeros((n_w, 3)))
     b_chunk = chunk_bounds(b_first, n_chunks)
     z = np.zeros(0, np.int64)
-    st.NL = (z, z.copy(), z.copy(), np.zeros((0, 3)), np.zeros(1, np.int64), np.zeros(n_chunks + 1, np.int64),
-             np.zeros(n_s + 1, np.int64), z.copy(), b_chunk, z.copy(), np.zeros(0, np.uint8))
+    z32 = np.zeros(0, np.int32)  # sphere indices of the pair list (less memory traffic per step)
+    st.NL = (z32, z32.copy(), z.copy(), np.zeros((0, 3)), np.zeros(1, np.int64), np.zeros(n_chunks + 1, np.int64),
+             np.zeros(n_s + 1, np.int64), z.copy(), b_chunk, z32.copy(), np.zeros(0, np.uint8))
     rmin = float(s_rad.min()) if n_s else 1.0
     fp = np.zeros(12)
     fp[FP_DT] = scene.resolved_timestep_s()

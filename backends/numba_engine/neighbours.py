@@ -166,8 +166,8 @@ def build_pairs_ser(pos, rad, sbody, b_first, skin, lo, cell, nx, ny, nz, cell_s
     One pass into arrays of ``cap_hint`` entries, grown when needed."""
     n_b = b_first.shape[0] - 1
     cap = max(cap_hint, 16)
-    pi = np.empty(cap, np.int64)
-    pj = np.empty(cap, np.int64)
+    pi = np.empty(cap, np.int32)
+    pj = np.empty(cap, np.int32)
     w = 0
     for bb in range(n_b):
         while True:
@@ -177,8 +177,8 @@ def build_pairs_ser(pos, rad, sbody, b_first, skin, lo, cell, nx, ny, nz, cell_s
                 w = r
                 break
             cap = max(2 * cap, w - r + 16)
-            pi2 = np.empty(cap, np.int64)
-            pj2 = np.empty(cap, np.int64)
+            pi2 = np.empty(cap, np.int32)
+            pj2 = np.empty(cap, np.int32)
             pi2[:w] = pi[:w]
             pj2[:w] = pj[:w]
             pi = pi2
@@ -195,14 +195,14 @@ def build_pairs_par(pos, rad, sbody, b_first, skin, lo, cell, nx, ny, nz, cell_s
     """Parallel :func:`build_pairs_ser` (a count pass, then a fill pass, over the bodies)."""
     n_b = b_first.shape[0] - 1
     cnt = np.zeros(n_b + 1, np.int64)
-    dummy = np.empty(0, np.int64)
+    dummy = np.empty(0, np.int32)
     for bb in prange(n_b):
         cnt[bb + 1] = -_body_pairs(bb, 0, -1, dummy, dummy, b_first, pos, rad, sbody, skin, lo, cell, nx, ny, nz,
                                    cell_start, items, cpos)
     for bb in range(n_b):
         cnt[bb + 1] += cnt[bb]
-    pi = np.empty(cnt[n_b], np.int64)
-    pj = np.empty(cnt[n_b], np.int64)
+    pi = np.empty(cnt[n_b], np.int32)
+    pj = np.empty(cnt[n_b], np.int32)
     for bb in prange(n_b):
         _body_pairs(bb, cnt[bb], cnt[bb + 1], pi, pj, b_first, pos, rad, sbody, skin, lo, cell, nx, ny, nz,
                     cell_start, items, cpos)
