@@ -101,7 +101,7 @@ def _rebuild(S, W, NL, b_first, n_chunks, fp):
                                    lo, cell, nx, ny, nz, cs, items)
     s_ref[:, :] = s_pos
     verts_ref[:, :] = verts
-    flag = np.zeros(pi.shape[0], np.uint8)
+    flag = np.zeros(pi.shape[0], np.uint8)  # 1 where a history was carried over (see forces pass 1)
     for k in range(pi.shape[0]):
         if h[k, 0] != 0.0 or h[k, 1] != 0.0 or h[k, 2] != 0.0:
             flag[k] = 1
