@@ -11,7 +11,7 @@ Measures sphere-steps per second on
   Hertz model with tangential history, one process), run from this script.
 
 Each measurement runs in its own subprocess (so thread counts do not interfere): after
-``steps / 10`` settling steps, three blocks of ``steps / 3`` steps are timed and the best
+``SETTLE_STEPS`` (1 500) settling steps, three blocks of ``steps / 3`` steps are timed and the best
 block is kept, for both engines (set-up is excluded, neighbour-list rebuilds inside the
 blocks are included; on a shared machine the best block is the least disturbed).  The first run in a fresh checkout also compiles the kernels
 (cached afterwards).  ``--json`` prints ``numba_1t``, ``numba_2t``, ``liggghts``
@@ -41,6 +41,9 @@ if str(ROOT) not in sys.path:
 
 R = 2.75e-3
 E_RESTITUTION = 0.5
+# steps run before timing, on both engines: the stack, built with 0.2 % gaps, settles under gravity
+# (touching pairs grow from about 3 000 to 55 000 by step 450), so the timed blocks see the settled bed
+SETTLE_STEPS = 1500
 MU_S = 0.5
 
 
@@ -106,7 +109,7 @@ def build_scene(kind: str, n_spheres: int, duration_s: float):
 
 
 def worker(kind: str, threads: int, n_spheres: int, steps: int, repeats: int = 3) -> dict:
-    """Stepping throughput of the Numba engine on one bed: after ``steps // 10`` settling
+    """Stepping throughput of the Numba engine on one bed: after ``SETTLE_STEPS`` settling
     steps, ``repeats`` blocks of ``steps // repeats`` steps are timed and the best block is
     kept (the machine may be shared; the best block is the least disturbed one)."""
     import numba
@@ -125,7 +128,7 @@ def worker(kind: str, threads: int, n_spheres: int, steps: int, repeats: int = 3
     advance = E.advance_par if st.par else E.advance_ser
     W, MV = tuple(st.W), tuple(st.MV)
     st.NL = prime(st.B, st.S, W, MV, st.C, st.BUF, st.NL, st.P, st.n_chunks)
-    step, _, st.NL = advance(max(steps // 10, 10), 0, 0, st.B, st.S, W, MV, st.C, st.BUF, st.NL, st.P, st.n_chunks)
+    step, _, st.NL = advance(SETTLE_STEPS, 0, 0, st.B, st.S, W, MV, st.C, st.BUF, st.NL, st.P, st.n_chunks)
     block = max(steps // repeats, 10)
     best = math.inf
     rebuilds = 0
@@ -190,7 +193,7 @@ def liggghts(n_spheres: int, steps: int, exe: str) -> dict:
         for k, p in enumerate(pos):
             lines.append(f"{k + 1} 1 {2 * R:.9g} {straw.density_kg_m3:.9g} {p[0]:.9g} {p[1]:.9g} {p[2]:.9g}")
         (tmp / "bed.data").write_text("\n".join(lines) + "\n")
-        short = max(steps // 10, 10)
+        short = SETTLE_STEPS
         (tmp / "in.bed").write_text(LIGGGHTS_INPUT.format(
             skin=0.3 * 2 * R, E=straw.youngs_modulus_pa, e=E_RESTITUTION, mu=MU_S, dt=dt, xhi=hi[0], yhi=hi[1],
             short=short, block=max(steps // 3, 10)))
