@@ -372,6 +372,43 @@ def _float_param(value: Any, name: str, func: str, *, low: float | None = None,
     return out
 
 
+def _angles_param(value: Any, name: str, func: str, example: str, distinct: bool) -> list[float]:
+    """A non-empty sequence of finite angles in degrees (pairwise distinct if asked)."""
+    try:
+        out = [float(d) for d in np.atleast_1d(np.asarray(value, dtype=float))]
+    except (TypeError, ValueError):
+        out = []
+    if not out or not all(math.isfinite(d) for d in out) or (distinct and len(set(out)) != len(out)):
+        raise ConfigError(
+            f"The {name!r} parameter of {func} must be a non-empty sequence of "
+            f"{'distinct ' if distinct else ''}finite angles in degrees, for example {example}. "
+            f"Got {value!r} instead."
+        )
+    return out
+
+
+def _xy_param(value: Any, name: str, func: str) -> tuple[float, float]:
+    """A pair (x, y) of finite floats, m."""
+    try:
+        x, y = (float(v) for v in value)
+    except (TypeError, ValueError):
+        x = y = math.nan
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise ConfigError(
+            f"The {name!r} parameter of {func} must be a pair (x, y) of finite "
+            f"floats, m. Got {value!r} instead."
+        )
+    return x, y
+
+
+def _apex(x: np.ndarray, z: np.ndarray, min_tol: float) -> tuple[float, float]:
+    """Top height of a side profile and the position of its apex: the median ``x`` of the
+    points within 2 % of the profile's height (at least ``min_tol``) below the top."""
+    z_top = float(z.max())
+    tol = max(min_tol, 0.02 * (z_top - float(z.min())))
+    return z_top, float(np.median(x[z >= z_top - tol]))
+
+
 def _fractions(top: Any, toe: Any, func: str) -> tuple[float, float]:
     top = _float_param(top, "exclude_top_fraction", func, low=0.0, high=1.0,
                        accepted="a float in [0, 1)")
@@ -571,16 +608,7 @@ def angle_from_positions(
     half_w = 2.0 * mean_d if slab_half_width_m is None else _float_param(
         slab_half_width_m, "slab_half_width_m", func, low=0.0, low_open=True,
         accepted="a float > 0, m")
-    try:
-        dirs = [float(d) for d in np.atleast_1d(np.asarray(directions_deg, dtype=float))]
-    except (TypeError, ValueError):
-        dirs = []
-    if not dirs or not all(math.isfinite(d) for d in dirs) or len(set(dirs)) != len(dirs):
-        raise ConfigError(
-            f"The 'directions_deg' parameter of {func} must be a non-empty sequence of "
-            f"distinct finite angles in degrees, for example (0, 90, 180, 270). "
-            f"Got {directions_deg!r} instead."
-        )
+    dirs = _angles_param(directions_deg, "directions_deg", func, "(0, 90, 180, 270)", distinct=True)
 
     on_base = c[:, 2] >= base_z
     if base_centre_m is None:
@@ -588,15 +616,7 @@ def angle_from_positions(
             raise DataError(f"No sphere of {func} has its centre at or above base_z_m={base_z}.")
         cx, cy = (float(v) for v in c[on_base, :2].mean(axis=0))
     else:
-        try:
-            cx, cy = (float(v) for v in base_centre_m)
-        except (TypeError, ValueError):
-            cx = cy = math.nan
-        if not (math.isfinite(cx) and math.isfinite(cy)):
-            raise ConfigError(
-                f"The 'base_centre_m' parameter of {func} must be a pair (x, y) of finite "
-                f"floats, m. Got {base_centre_m!r} instead."
-            )
+        cx, cy = _xy_param(base_centre_m, "base_centre_m", func)
     dx, dy = c[:, 0] - cx, c[:, 1] - cy
     keep = on_base
     if base_radius_m is not None:
@@ -706,28 +726,12 @@ def angle_from_silhouettes(
     base_z = _float_param(base_z_m, "base_z_m", func)
     step = 0.1 * float(r.mean()) if bin_width_m is None else _float_param(
         bin_width_m, "bin_width_m", func, low=0.0, low_open=True, accepted="a float > 0, m")
-    try:
-        views = [float(d) for d in np.atleast_1d(np.asarray(view_directions_deg, dtype=float))]
-    except (TypeError, ValueError):
-        views = []
-    if not views or not all(math.isfinite(d) for d in views):
-        raise ConfigError(
-            f"The 'view_directions_deg' parameter of {func} must be a non-empty sequence of "
-            f"finite angles in degrees, for example (0, 90). Got {view_directions_deg!r} instead."
-        )
+    views = _angles_param(view_directions_deg, "view_directions_deg", func, "(0, 90)", distinct=False)
+    cx, cy = (0.0, 0.0) if base_centre_m is None else _xy_param(base_centre_m, "base_centre_m", func)
     keep = c[:, 2] >= base_z
     if base_radius_m is not None:
         base_r = _float_param(base_radius_m, "base_radius_m", func, low=0.0, low_open=True,
                               accepted="a float > 0, m")
-        try:
-            cx, cy = (0.0, 0.0) if base_centre_m is None else (float(v) for v in base_centre_m)
-        except (TypeError, ValueError):
-            cx = cy = math.nan
-        if not (math.isfinite(cx) and math.isfinite(cy)):
-            raise ConfigError(
-                f"The 'base_centre_m' parameter of {func} must be a pair (x, y) of finite "
-                f"floats, m. Got {base_centre_m!r} instead."
-            )
         keep &= np.hypot(c[:, 0] - cx, c[:, 1] - cy) <= base_r
     if keep.sum() < 3:
         raise DataError(f"{func}: {int(keep.sum())} spheres lie on the base; at least 3 are needed.")
@@ -751,10 +755,8 @@ def angle_from_silhouettes(
         np.maximum.at(height, idx, c[sph, 2] + dz)
         ok = np.isfinite(height)
         x, z = grid[ok], height[ok]
-        z_top = float(z.max())
+        z_top, x_apex = _apex(x, z, step)
         apex_z = max(apex_z, z_top)
-        tol = max(step, 0.02 * (z_top - float(z.min())))
-        x_apex = float(np.median(x[z >= z_top - tol]))
         for side, sel, facing in (("left", x < x_apex, t + 90.0), ("right", x > x_apex, t - 90.0)):
             facing = facing % 360.0
             what = f"{side} flank of the silhouette seen along {t:g} deg"
@@ -769,7 +771,7 @@ def angle_from_silhouettes(
         angle_deg=float(np.mean(list(angles.values()))),
         directional_deg=angles,
         profiles=profiles,
-        base_centre_m=(0.0, 0.0) if base_centre_m is None else tuple(float(v) for v in base_centre_m),
+        base_centre_m=(cx, cy),
         base_z_m=base_z,
         apex_height_m=apex_z - base_z,
         bin_width_m=step,
@@ -1091,9 +1093,7 @@ def angle_from_image(
     first_row = np.argmax(mask[:, cols], axis=0)
     x = cols.astype(float)
     z = (n_rows - first_row).astype(float)
-    z_apex = float(z.max())
-    tol = max(1.0, 0.02 * (z_apex - float(z.min())))
-    apex_x = float(np.median(x[z >= z_apex - tol]))
+    z_apex, apex_x = _apex(x, z, 1.0)
 
     fits = {}
     for side, sel in (("left", x < apex_x), ("right", x > apex_x)):
