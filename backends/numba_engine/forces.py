@@ -60,91 +60,196 @@ def _rolling_arm(ax, ay, az, wx, wy, wz, mode):
     return math.sqrt(r2)
 
 
+PAIR_BLOCK = 64  # touching contacts per work block of the pair loop
+
+
+def _row(k):
+    return np.uint64(k * PAIR_BLOCK)
+
+
+# The work block is one flat array of rows of PAIR_BLOCK columns (one column per touching
+# contact).  Rows at a constant distance let the compiler vectorise the loops over a block
+# without run-time alias checks.  Gathered state of the two spheres and bodies:
+_PIX, _PIY, _PIZ, _PJX, _PJY, _PJZ, _RI, _RJ = (_row(k) for k in range(0, 8))
+_PAX, _PAY, _PAZ, _PBX, _PBY, _PBZ = (_row(k) for k in range(8, 14))
+_VAX, _VAY, _VAZ, _VBX, _VBY, _VBZ = (_row(k) for k in range(14, 20))
+_WAX, _WAY, _WAZ, _WBX, _WBY, _WBZ = (_row(k) for k in range(20, 26))
+# contact geometry, history and parameters (the input of the contact law):
+_DEL, _NX, _NY, _NZ, _VX, _VY, _VZ, _HX, _HY, _HZ, _RS, _MS = (_row(k) for k in range(26, 38))
+_PE, _PG, _PBETA, _PMU, _PMUR, _PGT = (_row(k) for k in range(38, 44))  # pair_tab[mi, mj, 0..5]
+# lever arms of the contact point, overlap check, zero-distance flag:
+_AAX, _AAY, _AAZ, _BAX, _BAY, _BAZ, _OV, _SKIP = (_row(k) for k in range(44, 52))
+# the law's force and max(F_n, 0) overwrite rows no longer needed (sphere i's position, j's x)
+_FX, _FY, _FZ, _FN = _PIX, _PIY, _PIZ, _PJX
+_W_SIZE = 52 * PAIR_BLOCK
+_U1 = np.uint64(1)
+_UBLOCK = np.uint64(PAIR_BLOCK)
+
+
 @njit(cache=True, error_model="numpy")
-def _pair_chunk(c, seg_lo, seg_hi, seg, p_i, p_j, p_key, p_h, p_touch, p_flag,
-                s_pos, s_rad, s_mat, s_body, b_pos, b_vel, b_w, b_mass,
-                pair_tab, ip, fp, buf_f, buf_t, buf_m, err):
-    dt = fp[FP_DT]
-    maxov = fp[FP_MAXOV]
-    mode = ip[IP_ROLL_MODE]
-    clamp = ip[IP_CLAMP] != 0
-    k_lo = seg[seg_lo]
-    k_hi = seg[seg_hi]
-    # pass 1: the touching pairs of the chunk (in list order) go to p_touch[k_lo:]; the
-    # histories of the others are cleared.  Most listed pairs do not touch: this scan is all
-    # they cost.  ``p_flag[k]`` is 0 only where the history is zero (set for the pairs touching
-    # at the last step, and at a rebuild for the histories carried over), so the scan reads
-    # one byte of a pair that does not touch instead of its history.
+def _touching_pairs(k_lo, k_hi, p_i, p_j, p_h, p_touch, p_flag, s_pos, s_rad):
+    """Pass 1: the touching pairs of list positions k_lo..k_hi-1 (in list order) go to
+    ``p_touch[k_lo:]``; the histories of the others are cleared.  Returns the end of the
+    touching entries.  ``p_flag[k]`` is 0 only where the history is zero (set for the pairs
+    touching at the last step, and at a rebuild for the histories carried over), so a pair that
+    does not touch costs the read of one byte, not of its history."""
     n_t = k_lo
     for k in range(k_lo, k_hi):
-        i = p_i[k]; j = p_j[k]
+        i = np.uint64(p_i[k]); j = np.uint64(p_j[k])
         dx = s_pos[i, 0] - s_pos[j, 0]; dy = s_pos[i, 1] - s_pos[j, 1]; dz = s_pos[i, 2] - s_pos[j, 2]
         rs = s_rad[i] + s_rad[j]
         if dx * dx + dy * dy + dz * dz < rs * rs:
             p_touch[n_t] = k
-            n_t += 1
+            n_t += _U1
             p_flag[k] = 1
         elif p_flag[k] != 0:
             p_h[k, 0] = 0.0; p_h[k, 1] = 0.0; p_h[k, 2] = 0.0
             p_flag[k] = 0
-    # pass 2: the touching pairs of one body pair are consecutive (the list is sorted by body
-    # pair); their number is the damping share
+    return n_t
+
+
+@njit(cache=True, error_model="numpy")
+def _geometry_block(n, wk, maxov):
+    """Normal, overlap, contact point (middle of the overlap), lever arms and relative velocity
+    at the contact point of the n gathered contacts of a work block (vectorised)."""
+    for q in range(n):
+        pjx = wk[_PJX + q]; pjy = wk[_PJY + q]; pjz = wk[_PJZ + q]
+        dx = wk[_PIX + q] - pjx; dy = wk[_PIY + q] - pjy; dz = wk[_PIZ + q] - pjz
+        ri = wk[_RI + q]; rj = wk[_RJ + q]
+        d2 = dx * dx + dy * dy + dz * dz
+        rs = ri + rj
+        dist = math.sqrt(d2)
+        delta = rs - dist
+        wk[_OV + q] = delta - maxov * min(ri, rj)
+        wk[_SKIP + q] = 1.0 if dist == 0.0 else 0.0
+        inv = 1.0 / dist
+        nx = dx * inv; ny = dy * inv; nz = dz * inv
+        f = rj - 0.5 * delta
+        cx = pjx + f * nx; cy = pjy + f * ny; cz = pjz + f * nz
+        aax = cx - wk[_PAX + q]; aay = cy - wk[_PAY + q]; aaz = cz - wk[_PAZ + q]
+        bax = cx - wk[_PBX + q]; bay = cy - wk[_PBY + q]; baz = cz - wk[_PBZ + q]
+        wax = wk[_WAX + q]; way = wk[_WAY + q]; waz = wk[_WAZ + q]
+        wbx = wk[_WBX + q]; wby = wk[_WBY + q]; wbz = wk[_WBZ + q]
+        wk[_VX + q] = (wk[_VAX + q] + way * aaz - waz * aay) - (wk[_VBX + q] + wby * baz - wbz * bay)
+        wk[_VY + q] = (wk[_VAY + q] + waz * aax - wax * aaz) - (wk[_VBY + q] + wbz * bax - wbx * baz)
+        wk[_VZ + q] = (wk[_VAZ + q] + wax * aay - way * aax) - (wk[_VBZ + q] + wbx * bay - wby * bax)
+        wk[_DEL + q] = delta
+        wk[_NX + q] = nx; wk[_NY + q] = ny; wk[_NZ + q] = nz
+        wk[_RS + q] = ri * rj / rs
+        wk[_AAX + q] = aax; wk[_AAY + q] = aay; wk[_AAZ + q] = aaz
+        wk[_BAX + q] = bax; wk[_BAY + q] = bay; wk[_BAZ + q] = baz
+
+
+@njit(cache=True, error_model="numpy")
+def _law_block(n, wk, dt, clamp):
+    """The contact law over the n contacts of a work block (vectorised)."""
+    for q in range(n):
+        fx, fy, fz, hx, hy, hz, fn = hertz_mindlin(
+            wk[_DEL + q], wk[_NX + q], wk[_NY + q], wk[_NZ + q], wk[_VX + q], wk[_VY + q], wk[_VZ + q],
+            wk[_HX + q], wk[_HY + q], wk[_HZ + q], wk[_RS + q], wk[_MS + q],
+            wk[_PE + q], wk[_PG + q], wk[_PBETA + q], wk[_PMU + q], dt, clamp, wk[_PGT + q])
+        wk[_FX + q] = fx; wk[_FY + q] = fy; wk[_FZ + q] = fz
+        wk[_HX + q] = hx; wk[_HY + q] = hy; wk[_HZ + q] = hz
+        wk[_FN + q] = fn
+
+
+@njit(cache=True, error_model="numpy")
+def _scatter_block(c, n, wk, wi, mode, p_h, buf_f, buf_t, buf_m, err):
+    """New histories, forces, torques and rolling-friction moments of a work block, added in
+    contact order (the same sums as one contact at a time)."""
+    for q in range(n):
+        if wk[_OV + q] > 0.0:
+            err[0] = 3
+        if wk[_SKIP + q] != 0.0:
+            continue
+        k = wi[0, q]; a = wi[1, q]; b = wi[2, q]
+        fx = wk[_FX + q]; fy = wk[_FY + q]; fz = wk[_FZ + q]
+        p_h[k, 0] = wk[_HX + q]; p_h[k, 1] = wk[_HY + q]; p_h[k, 2] = wk[_HZ + q]
+        aax = wk[_AAX + q]; aay = wk[_AAY + q]; aaz = wk[_AAZ + q]
+        bax = wk[_BAX + q]; bay = wk[_BAY + q]; baz = wk[_BAZ + q]
+        buf_f[c, a, 0] += fx; buf_f[c, a, 1] += fy; buf_f[c, a, 2] += fz
+        buf_f[c, b, 0] -= fx; buf_f[c, b, 1] -= fy; buf_f[c, b, 2] -= fz
+        buf_t[c, a, 0] += aay * fz - aaz * fy
+        buf_t[c, a, 1] += aaz * fx - aax * fz
+        buf_t[c, a, 2] += aax * fy - aay * fx
+        buf_t[c, b, 0] -= bay * fz - baz * fy
+        buf_t[c, b, 1] -= baz * fx - bax * fz
+        buf_t[c, b, 2] -= bax * fy - bay * fx
+        mur = wk[_PMUR + q]
+        fn = wk[_FN + q]
+        if mur > 0.0 and fn > 0.0:
+            buf_m[c, a] += mur * fn * _rolling_arm(aax, aay, aaz, wk[_WAX + q], wk[_WAY + q], wk[_WAZ + q], mode)
+            buf_m[c, b] += mur * fn * _rolling_arm(bax, bay, baz, wk[_WBX + q], wk[_WBY + q], wk[_WBZ + q], mode)
+
+
+@njit(cache=True, error_model="numpy")
+def _block(c, n, wk, wi, maxov, dt, clamp, mode, p_h, buf_f, buf_t, buf_m, err):
+    _geometry_block(n, wk, maxov)
+    _law_block(n, wk, dt, clamp)
+    _scatter_block(c, n, wk, wi, mode, p_h, buf_f, buf_t, buf_m, err)
+
+
+@njit(cache=True, error_model="numpy")
+def _pair_chunk(c, seg_lo, seg_hi, seg, p_i, p_j, p_key, p_h, p_touch, p_flag,
+                s_pos, s_rad, s_mat, s_body, b_pos, b_vel, b_w, b_mass,
+                pair_tab, ip, fp, buf_f, buf_t, buf_m, err):
+    """Sphere-sphere contacts of the body-pair segments seg_lo..seg_hi-1 into buffer c.
+
+    Pass 1 finds the touching pairs.  Pass 2 gathers them, ``PAIR_BLOCK`` at a time, into a
+    work block (the state of both spheres and bodies, the history, the damping share and the
+    pair's parameters), then runs the geometry and the contact law over the whole block
+    (vectorised; every contact gets exactly the operations of a one-at-a-time loop) and adds
+    the results in contact order.  Indices are unsigned so that the compiled array accesses
+    carry no negative-index wraparound.
+    """
+    dt = fp[FP_DT]
+    maxov = fp[FP_MAXOV]
+    mode = ip[IP_ROLL_MODE]
+    clamp = ip[IP_CLAMP] != 0
+    k_lo = np.uint64(seg[seg_lo])
+    n_t = _touching_pairs(k_lo, np.uint64(seg[seg_hi]), p_i, p_j, p_h, p_touch, p_flag, s_pos, s_rad)
+    wk = np.empty(_W_SIZE)
+    wi = np.empty((3, PAIR_BLOCK), np.uint64)
+    q = np.uint64(0)
+    # the touching pairs of one body pair are consecutive (the list is sorted by body pair);
+    # their number is the damping share
     u = k_lo
     while u < n_t:
-        key = p_key[p_touch[u]]
-        v = u + 1
-        while v < n_t and p_key[p_touch[v]] == key:
-            v += 1
-        n_touch = v - u
-        k0 = p_touch[u]
-        a = s_body[p_i[k0]]
-        b = s_body[p_j[k0]]
+        key = p_key[np.uint64(p_touch[u])]
+        v = u + _U1
+        while v < n_t and p_key[np.uint64(p_touch[v])] == key:
+            v += _U1
+        k0 = np.uint64(p_touch[u])
+        a = np.uint64(s_body[np.uint64(p_i[k0])])
+        b = np.uint64(s_body[np.uint64(p_j[k0])])
         ma = b_mass[a]; mb = b_mass[b]
-        m_star = ma * mb / (ma + mb) / n_touch
+        m_star = ma * mb / (ma + mb) / (v - u)
         for t in range(u, v):
-            k = p_touch[t]
-            i = p_i[k]; j = p_j[k]
-            dx = s_pos[i, 0] - s_pos[j, 0]; dy = s_pos[i, 1] - s_pos[j, 1]; dz = s_pos[i, 2] - s_pos[j, 2]
-            ri = s_rad[i]; rj = s_rad[j]
-            d2 = dx * dx + dy * dy + dz * dz
-            rs = ri + rj
-            dist = math.sqrt(d2)
-            delta = rs - dist
-            if delta > maxov * min(ri, rj):
-                err[0] = 3
-            if dist == 0.0:
-                continue
-            inv = 1.0 / dist
-            nx = dx * inv; ny = dy * inv; nz = dz * inv
-            # contact point: middle of the overlap
-            f = rj - 0.5 * delta
-            cx = s_pos[j, 0] + f * nx; cy = s_pos[j, 1] + f * ny; cz = s_pos[j, 2] + f * nz
-            aax = cx - b_pos[a, 0]; aay = cy - b_pos[a, 1]; aaz = cz - b_pos[a, 2]
-            bax = cx - b_pos[b, 0]; bay = cy - b_pos[b, 1]; baz = cz - b_pos[b, 2]
-            wax = b_w[a, 0]; way = b_w[a, 1]; waz = b_w[a, 2]
-            wbx = b_w[b, 0]; wby = b_w[b, 1]; wbz = b_w[b, 2]
-            vx = (b_vel[a, 0] + way * aaz - waz * aay) - (b_vel[b, 0] + wby * baz - wbz * bay)
-            vy = (b_vel[a, 1] + waz * aax - wax * aaz) - (b_vel[b, 1] + wbz * bax - wbx * baz)
-            vz = (b_vel[a, 2] + wax * aay - way * aax) - (b_vel[b, 2] + wbx * bay - wby * bax)
-            mi = s_mat[i]; mj = s_mat[j]
-            fx, fy, fz, hx, hy, hz, fn = hertz_mindlin(
-                delta, nx, ny, nz, vx, vy, vz, p_h[k, 0], p_h[k, 1], p_h[k, 2],
-                ri * rj / rs, m_star, pair_tab[mi, mj, 0], pair_tab[mi, mj, 1],
-                pair_tab[mi, mj, 2], pair_tab[mi, mj, 3], dt, clamp, pair_tab[mi, mj, 5])
-            p_h[k, 0] = hx; p_h[k, 1] = hy; p_h[k, 2] = hz
-            buf_f[c, a, 0] += fx; buf_f[c, a, 1] += fy; buf_f[c, a, 2] += fz
-            buf_f[c, b, 0] -= fx; buf_f[c, b, 1] -= fy; buf_f[c, b, 2] -= fz
-            buf_t[c, a, 0] += aay * fz - aaz * fy
-            buf_t[c, a, 1] += aaz * fx - aax * fz
-            buf_t[c, a, 2] += aax * fy - aay * fx
-            buf_t[c, b, 0] -= bay * fz - baz * fy
-            buf_t[c, b, 1] -= baz * fx - bax * fz
-            buf_t[c, b, 2] -= bax * fy - bay * fx
-            mur = pair_tab[mi, mj, 4]
-            if mur > 0.0 and fn > 0.0:
-                buf_m[c, a] += mur * fn * _rolling_arm(aax, aay, aaz, wax, way, waz, mode)
-                buf_m[c, b] += mur * fn * _rolling_arm(bax, bay, baz, wbx, wby, wbz, mode)
+            k = np.uint64(p_touch[t])
+            i = np.uint64(p_i[k]); j = np.uint64(p_j[k])
+            wk[_PIX + q] = s_pos[i, 0]; wk[_PIY + q] = s_pos[i, 1]; wk[_PIZ + q] = s_pos[i, 2]
+            wk[_PJX + q] = s_pos[j, 0]; wk[_PJY + q] = s_pos[j, 1]; wk[_PJZ + q] = s_pos[j, 2]
+            wk[_RI + q] = s_rad[i]; wk[_RJ + q] = s_rad[j]
+            wk[_PAX + q] = b_pos[a, 0]; wk[_PAY + q] = b_pos[a, 1]; wk[_PAZ + q] = b_pos[a, 2]
+            wk[_PBX + q] = b_pos[b, 0]; wk[_PBY + q] = b_pos[b, 1]; wk[_PBZ + q] = b_pos[b, 2]
+            wk[_VAX + q] = b_vel[a, 0]; wk[_VAY + q] = b_vel[a, 1]; wk[_VAZ + q] = b_vel[a, 2]
+            wk[_VBX + q] = b_vel[b, 0]; wk[_VBY + q] = b_vel[b, 1]; wk[_VBZ + q] = b_vel[b, 2]
+            wk[_WAX + q] = b_w[a, 0]; wk[_WAY + q] = b_w[a, 1]; wk[_WAZ + q] = b_w[a, 2]
+            wk[_WBX + q] = b_w[b, 0]; wk[_WBY + q] = b_w[b, 1]; wk[_WBZ + q] = b_w[b, 2]
+            wk[_HX + q] = p_h[k, 0]; wk[_HY + q] = p_h[k, 1]; wk[_HZ + q] = p_h[k, 2]
+            wk[_MS + q] = m_star
+            mi = np.uint64(s_mat[i]); mj = np.uint64(s_mat[j])
+            wk[_PE + q] = pair_tab[mi, mj, 0]; wk[_PG + q] = pair_tab[mi, mj, 1]
+            wk[_PBETA + q] = pair_tab[mi, mj, 2]; wk[_PMU + q] = pair_tab[mi, mj, 3]
+            wk[_PMUR + q] = pair_tab[mi, mj, 4]; wk[_PGT + q] = pair_tab[mi, mj, 5]
+            wi[0, q] = k; wi[1, q] = a; wi[2, q] = b
+            q += _U1
+            if q == _UBLOCK:
+                _block(c, q, wk, wi, maxov, dt, clamp, mode, p_h, buf_f, buf_t, buf_m, err)
+                q = np.uint64(0)
         u = v
+    if q > 0:
+        _block(c, q, wk, wi, maxov, dt, clamp, mode, p_h, buf_f, buf_t, buf_m, err)
 
 
 # --------------------------------------------------------------------------------------
