@@ -250,7 +250,8 @@ def test_side_plate_angle_rises_with_mu_s_and_mu_r():
 
 
 # A 250-straw pile is chaotic, and the scene it starts from is not yet the same bit for bit on
-# every CPU (most likely NumPy's and OpenBLAS' CPU-specific code paths; docs/validation.md 4.2):
+# every CPU (the packing goes through OpenBLAS, whose kernels differ by CPU; docs/validation.md 4.2,
+# tests/test_reproducibility.py):
 # the pile at mu_s 0.4, mu_r 0.15 gave 47.9 deg (slabs) where docs/validation.md 4.2-4.4 were
 # measured, but on an AVX2-only machine both its slab and its silhouette analyses find only two
 # flank points at these resolutions (DataError).  The cases with that pile are therefore slow
