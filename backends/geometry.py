@@ -38,6 +38,7 @@ import numpy as np
 
 from straw_errors import SceneError
 
+from . import detmath
 from .scene import CylinderWall, MeshWall, PlaneWall, RectangleWall
 
 __all__ = [
@@ -80,7 +81,7 @@ def _vec3(value, arg: str, func: str) -> np.ndarray:
 
 def _unit(value, arg: str, func: str) -> np.ndarray:
     v = _vec3(value, arg, func)
-    n = float(np.linalg.norm(v))
+    n = detmath.norm3(v)
     if n == 0:
         raise SceneError(f"The '{arg}' parameter of {func} must be a non-zero vector. Got {value!r} instead.")
     return v / n
@@ -107,7 +108,7 @@ def _basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     helper = np.zeros(3)
     helper[int(np.argmin(np.abs(normal)))] = 1.0
     e1 = np.cross(helper, normal)
-    e1 /= np.linalg.norm(e1)
+    e1 /= detmath.norm3(e1)
     e2 = np.cross(normal, e1)
     return e1, e2
 
@@ -133,14 +134,14 @@ def triangle_normals(vertices, triangles) -> np.ndarray:
     """Unit normals ``(v1 - v0) x (v2 - v0)`` of the triangles, array of shape (n_triangles, 3)."""
     p = np.asarray(vertices, float)[np.asarray(triangles, np.int64)]
     n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    length = np.linalg.norm(n, axis=1, keepdims=True)
+    length = detmath.row_norms(n)[:, None]
     return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
 
 
 def mesh_area(mesh: MeshWall) -> float:
     """Total area of a mesh, m^2."""
     p = mesh.vertices_m[mesh.triangles]
-    return float(0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum())
+    return float(0.5 * math.fsum(detmath.row_norms(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])).tolist()))
 
 
 def rotation_matrix(axis, angle_rad: float) -> np.ndarray:
@@ -148,7 +149,7 @@ def rotation_matrix(axis, angle_rad: float) -> np.ndarray:
     k = _unit(axis, "axis", "rotation_matrix")
     kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
     a = float(angle_rad)
-    return np.eye(3) + math.sin(a) * kx + (1 - math.cos(a)) * (kx @ kx)
+    return np.eye(3) + detmath.sin(a) * kx + (1 - detmath.cos(a)) * detmath.matmul3(kx, kx)
 
 
 def merge_meshes(name: str, material: str, meshes: Iterable[MeshWall]) -> MeshWall:
@@ -200,8 +201,8 @@ def rectangle_mesh(name: str, material: str, origin, edge_u, edge_v, n_u: int = 
     v = _vec3(edge_v, "edge_v", f)
     n_u = _count(n_u, "n_u", f)
     n_v = _count(n_v, "n_v", f)
-    cross = np.linalg.norm(np.cross(u, v))
-    if not cross > 1e-12 * max(np.dot(u, u), np.dot(v, v), 1e-300):
+    cross = detmath.norm3(np.cross(u, v))
+    if not cross > 1e-12 * max(detmath.norm3(u) ** 2, detmath.norm3(v) ** 2, 1e-300):
         raise SceneError(f"The 'edge_u' and 'edge_v' parameters of {f} must be non-zero and not parallel. "
                          f"Got {tuple(u)} and {tuple(v)} instead.")
     a, b = np.meshgrid(np.linspace(0, 1, n_u + 1), np.linspace(0, 1, n_v + 1), indexing="ij")
@@ -320,7 +321,7 @@ def disc_mesh(name: str, material: str, centre, normal, radius: float, n_segment
     ns = _count(n_segments, "n_segments", f, 3)
     e1, e2 = _basis(n)
     phi = 2 * np.pi * np.arange(ns) / ns
-    rim = c + r * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
+    rim = c + r * (detmath.cos_array(phi)[:, None] * e1 + detmath.sin_array(phi)[:, None] * e2)
     k = np.arange(ns)
     tris = np.stack([np.zeros(ns, np.int64), 1 + k, 1 + (k + 1) % ns], 1)
     return MeshWall(name, material, np.vstack([c, rim]), tris)
@@ -361,7 +362,7 @@ def tube_mesh(name: str, material: str, base, axis, radius: float, length: float
     phi = 2 * np.pi * np.arange(ns) / ns
     s = np.linspace(0, length, na + 1)
     # vertex (k, j): around index k (rows), axial index j (columns)
-    ring = r * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)  # (ns, 3)
+    ring = r * (detmath.cos_array(phi)[:, None] * e1 + detmath.sin_array(phi)[:, None] * e2)  # (ns, 3)
     verts = (b + ring[:, None, :] + s[None, :, None] * a).reshape(-1, 3)
     tris = _grid_triangles(ns, na, closed_a=True)  # normal = tangent x axis = outward
     if inward:
@@ -371,7 +372,7 @@ def tube_mesh(name: str, material: str, base, axis, radius: float, length: float
 
 def _arc_point(rho, theta, y) -> np.ndarray:
     rho, theta, y = np.broadcast_arrays(np.asarray(rho, float), np.asarray(theta, float), np.asarray(y, float))
-    return np.stack([rho * np.sin(theta), y, -rho * np.cos(theta)], -1)
+    return np.stack([rho * detmath.sin_array(theta), y, -rho * detmath.cos_array(theta)], -1)
 
 
 def _check_arc(radius, width, height, func):
@@ -399,7 +400,7 @@ def arc_channel_end_wall(name: str, material: str, radius: float, angle_deg: flo
         raise SceneError(f"The 'toward' parameter of {f} must be 'increasing' or 'decreasing'. Got {toward!r} instead.")
     th = math.radians(float(angle_deg))
     o = _arc_point(r - h, th, -0.5 * w)
-    radial = np.array([math.sin(th), 0.0, -math.cos(th)]) * h
+    radial = np.array([detmath.sin(th), 0.0, -detmath.cos(th)]) * h
     across = np.array([0.0, w, 0.0])
     # radial x across = h w (sin, 0, -cos) x (0, 1, 0) = h w (cos, 0, sin): the +theta direction
     if toward == "increasing":
@@ -487,12 +488,12 @@ def arc_channel_mesh(name: str, material: str, radius: float, angle_start_deg: f
 def _orient_towards_centreline(verts: np.ndarray, tris: np.ndarray, rho_c: float) -> None:
     """Flip (in place) triangles whose normal points away from the channel centreline."""
     p = verts[tris]
-    centroid = p.mean(1)
-    th = np.arctan2(centroid[:, 0], -centroid[:, 2])
+    centroid = ((p[:, 0] + p[:, 1]) + p[:, 2]) / 3.0
+    th = np.array([detmath.atan2(x, -z) for x, z in zip(centroid[:, 0].tolist(), centroid[:, 2].tolist())])
     target = _arc_point(rho_c, th, 0.0)
     n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     to_c = target - centroid
-    flip = np.einsum("ij,ij->i", n, to_c) < 0
+    flip = detmath.dot_rows(n, to_c) < 0
     tris[flip] = tris[flip][:, ::-1]
     return None
 
@@ -515,7 +516,8 @@ def incline_point(incline_deg: float, distance_m: float) -> tuple[np.ndarray, np
     """
     b = math.radians(float(incline_deg))
     s = float(distance_m)
-    return np.array([-s * math.cos(b), 0.0, s * math.sin(b)]), np.array([math.sin(b), 0.0, math.cos(b)])
+    return (np.array([-s * detmath.cos(b), 0.0, s * detmath.sin(b)]),
+            np.array([detmath.sin(b), 0.0, detmath.cos(b)]))
 
 
 def incline_with_plate_mesh(name: str, material: str, incline_deg: float, incline_length: float,
@@ -562,11 +564,11 @@ def incline_with_plate_mesh(name: str, material: str, incline_deg: float, inclin
         raise SceneError(f"The 'fillet_radius' parameter of {f} must be a number >= 0, m. Got {fillet_radius!r} instead.")
     nf = _count(n_fillet, "n_fillet", f)
     b = math.radians(beta_deg)
-    top = (-li * math.cos(b), li * math.sin(b))
+    top = (-li * detmath.cos(b), li * detmath.sin(b))
     if rho == 0:
         profile = [top, (0.0, 0.0), (lp, 0.0)]
     else:
-        d = rho * math.tan(0.5 * b)
+        d = rho * detmath.tan(0.5 * b)
         if not (d < li and d < lp):
             raise SceneError(f"The 'fillet_radius' parameter of {f} ({rho} m) needs tangent points "
                              f"{d:.6g} m from the corner, which must be shorter than incline_length ({li}) "
@@ -574,7 +576,7 @@ def incline_with_plate_mesh(name: str, material: str, incline_deg: float, inclin
         cx, cz = d, rho
         # from the incline tangent point (angle pi + ... ) to the plate tangent point (straight below)
         phi = -0.5 * np.pi - b + b * np.arange(nf + 1) / nf
-        arc = [(cx + rho * math.cos(p), cz + rho * math.sin(p)) for p in phi]
+        arc = [(cx + rho * detmath.cos(float(p)), cz + rho * detmath.sin(float(p))) for p in phi]
         profile = [top] + arc + [(lp, 0.0)]
     prof = np.array(profile)
     n = len(prof)
@@ -633,7 +635,7 @@ def mesh_rotated(mesh: MeshWall, axis_point, axis, angle_rad: float) -> MeshWall
     p = _vec3(axis_point, "axis_point", "mesh_rotated")
     _unit(axis, "axis", "mesh_rotated")
     rot = rotation_matrix(axis, angle_rad)
-    return MeshWall(mesh.name, mesh.material, (mesh.vertices_m - p) @ rot.T + p, mesh.triangles.copy())
+    return MeshWall(mesh.name, mesh.material, detmath.rotate_rows(mesh.vertices_m - p, rot) + p, mesh.triangles.copy())
 
 
 def mesh_translated(mesh: MeshWall, offset) -> MeshWall:

@@ -29,6 +29,8 @@ from scipy.spatial import cKDTree
 
 from straw_errors import SceneError
 
+from . import detmath
+
 from .scene import (
     Body,
     BoxRegion,
@@ -61,7 +63,7 @@ __all__ = [
 def random_quaternions(rng: np.random.Generator, n: int) -> np.ndarray:
     """``n`` uniformly distributed unit quaternions (w, x, y, z) with ``w >= 0``, array (n, 4)."""
     q = rng.standard_normal((n, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q /= detmath.row_norms(q)[:, None]
     q[q[:, 0] < 0] *= -1.0
     return q
 
@@ -69,7 +71,7 @@ def random_quaternions(rng: np.random.Generator, n: int) -> np.ndarray:
 def quaternions_to_matrices(q: np.ndarray) -> np.ndarray:
     """Rotation matrices (n, 3, 3) of unit quaternions (n, 4) given as (w, x, y, z)."""
     q = np.asarray(q, float).reshape(-1, 4)
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    q = q / detmath.row_norms(q)[:, None]
     w, x, y, z = q.T
     return np.stack([
         np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
@@ -92,7 +94,11 @@ def body_spheres(template: ParticleTemplate, positions_m, quaternions) -> np.nda
     array (n_bodies, n_spheres, 3), m
     """
     rot = quaternions_to_matrices(quaternions)
-    return np.asarray(positions_m, float).reshape(-1, 1, 3) + np.einsum("nij,sj->nsi", rot, template.centres_m)
+    c = np.asarray(template.centres_m, float)
+    # rot[n] @ c[s] written out in index order (einsum's summation order depends on the CPU)
+    arm = ((rot[:, None, :, 0] * c[None, :, None, 0] + rot[:, None, :, 1] * c[None, :, None, 1])
+           + rot[:, None, :, 2] * c[None, :, None, 2])
+    return np.asarray(positions_m, float).reshape(-1, 1, 3) + arm
 
 
 # --------------------------------------------------------------------------------------
@@ -101,7 +107,7 @@ def body_spheres(template: ParticleTemplate, positions_m, quaternions) -> np.nda
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.sum(a * b, axis=-1)
+    return detmath.dot_rows(a, b)
 
 
 def point_triangle_distance(p, a, b, c) -> np.ndarray:
@@ -162,29 +168,29 @@ def point_triangle_distance(p, a, b, c) -> np.ndarray:
         s = np.where(m, 0.0, s)
         t = np.where(m, 0.0, t)
     closest = a + s[..., None] * ab + t[..., None] * ac
-    return np.linalg.norm(p - closest, axis=-1)
+    return detmath.row_norms(p - closest)
 
 
 def _plane_signed(points: np.ndarray, wall: PlaneWall) -> np.ndarray:
     n = np.asarray(wall.normal, float)
-    length = float(np.linalg.norm(n))
+    length = detmath.norm3(n)
     if not length > 0:
         raise SceneError(f"Plane wall {wall.name!r}: the 'normal' must be a non-zero vector. Got {wall.normal!r} instead.")
-    return (points - np.asarray(wall.point_m, float)) @ (n / length)
+    return detmath.dot_rows(points - np.asarray(wall.point_m, float), n / length)
 
 
 def _cylinder_distance(points: np.ndarray, wall: CylinderWall) -> np.ndarray:
     a = np.asarray(wall.axis, float)
-    length = float(np.linalg.norm(a))
+    length = detmath.norm3(a)
     if not (length > 0 and wall.radius_m > 0 and wall.length_m > 0):
         raise SceneError(f"Cylinder wall {wall.name!r}: needs a non-zero 'axis' and positive 'radius_m' and "
                          f"'length_m'. Got axis={wall.axis!r}, radius_m={wall.radius_m!r}, length_m={wall.length_m!r}.")
     a = a / length
     d = points - np.asarray(wall.base_m, float)
-    s = d @ a
-    rho = np.linalg.norm(d - s[:, None] * a, axis=1)
+    s = detmath.dot_rows(d, a)
+    rho = detmath.row_norms(d - s[:, None] * a)
     ds = s - np.clip(s, 0.0, wall.length_m)
-    return np.hypot(rho - wall.radius_m, ds)
+    return detmath.hypot(rho - wall.radius_m, ds)
 
 
 def _mesh_distance(points: np.ndarray, mesh: MeshWall, chunk_elements: int = 400_000) -> np.ndarray:
@@ -239,8 +245,8 @@ class _WallChecker:
             tri = mesh.vertices_m[mesh.triangles]
             self.tri = tri
             if len(tri):
-                centroid = tri.mean(1)
-                self.bound = np.linalg.norm(tri - centroid[:, None, :], axis=2).max(1)
+                centroid = ((tri[:, 0] + tri[:, 1]) + tri[:, 2]) / 3.0
+                self.bound = detmath.row_norms(tri - centroid[:, None, :]).max(1)
                 self.tree = cKDTree(centroid)
         elif not isinstance(wall, (PlaneWall, CylinderWall)):
             raise SceneError(f"Wall {getattr(wall, 'name', wall)!r}: unknown wall type {type(wall).__name__}; "
@@ -317,7 +323,7 @@ class _Region:
         phi = 2 * np.pi * u[:, 1]
         z = (r.z_lo_m + margin) + u[:, 2] * (r.z_hi_m - r.z_lo_m - 2 * margin)
         cx, cy = r.centre_xy_m
-        return np.column_stack([cx + rad * np.cos(phi), cy + rad * np.sin(phi), z])
+        return np.column_stack([cx + rad * detmath.cos_array(phi), cy + rad * detmath.sin_array(phi), z])
 
     def inside(self, spheres: np.ndarray, radii: np.ndarray) -> np.ndarray:
         """Bool (n,) for sphere centres (n, s, 3) with radii (s,): every sphere fully inside."""
@@ -327,7 +333,7 @@ class _Region:
             ok = (spheres - radii[None, :, None] >= lo) & (spheres + radii[None, :, None] <= hi)
             return ok.all(axis=(1, 2))
         cx, cy = r.centre_xy_m
-        rho = np.hypot(spheres[..., 0] - cx, spheres[..., 1] - cy)
+        rho = detmath.hypot(spheres[..., 0] - cx, spheres[..., 1] - cy)
         z = spheres[..., 2]
         ok = (rho + radii <= r.radius_m) & (z - radii >= r.z_lo_m) & (z + radii <= r.z_hi_m)
         return ok.all(axis=1)
@@ -380,7 +386,7 @@ def realize_fill(fill: Fill, template: ParticleTemplate, walls=(), existing_cent
     what = f"{label} of template {template.name!r}"
     _check_fill(fill, what)
     region = _Region(fill.region)
-    margin = float(max(0.0, np.max(template.radii_m - np.linalg.norm(template.centres_m, axis=1))))
+    margin = float(max(0.0, np.max(template.radii_m - detmath.row_norms(template.centres_m))))
     region.check(margin, what)
     if fill.count == 0:
         return []
@@ -447,7 +453,7 @@ def realize_fill(fill: Fill, template: ParticleTemplate, walls=(), existing_cent
             if len(pairs):
                 gi, gj = idx[pairs[:, 0]], idx[pairs[:, 1]]
                 bi, bj = owner[gi], owner[gj]
-                d = np.linalg.norm(flat[gi] - flat[gj], axis=1)
+                d = detmath.row_norms(flat[gi] - flat[gj])
                 hit = (bi != bj) & (d < flat_r[gi] + flat_r[gj])
                 lo_b = np.minimum(bi[hit], bj[hit])
                 hi_b = np.maximum(bi[hit], bj[hit])

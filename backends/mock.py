@@ -30,7 +30,7 @@ from straw_errors import BackendError
 from .result import RunDiagnostics, RunResult
 
 G = 9.81
-MOCK_VERSION = "mock-1"
+MOCK_VERSION = "mock-2"
 
 
 def mock_angle_of_repose_deg(mu_s: float, mu_r: float, length_mm: float = 10.0, length_effect: bool = False) -> float:
@@ -264,15 +264,40 @@ class MockBackend:
         else:
             R = scene.meta.get("base_radius_m", 0.05)
             cx, cy = scene.meta.get("base_centre_xy_m", (0.0, 0.0))
-            rho = R - r
-            while rho > 0.5 * length and len(pos) < n:
-                k = max(1, int(2 * math.pi * rho // length))
+            # straws lie down the generatrix, their sphere tops on the cone, in rings that
+            # continue each other's row of spheres at the straw's own sphere pitch (the straws
+            # of neighbouring rings overlap by their end caps, which the mock does not mind),
+            # 1.5 straw diameters apart round each ring (farther when the fill has fewer
+            # straws than the rings need): every side view and every section
+            # through the axis then shows the cone's straight flank.  Lying round the rings
+            # (tangentially, the earlier tiling) they made a staircase one straw diameter per
+            # step, whose fitted flank read 0.5-0.8 deg low in side views depending on where
+            # the fit window cut the steps.
+            xs_t = np.sort(tpl.centres_m[:, 0])
+            span = float(xs_t[-1] - xs_t[0])               # of the sphere centres along the straw
+            pitch = float(np.diff(xs_t).min()) if xs_t.size > 1 else 2 * r
+            alpha = math.atan(tan)
+            ca, sa = math.cos(alpha), math.sin(alpha)
+            rings = []
+            rho = R - r * sa - 0.5 * span * ca             # outer ring: its last sphere r sin(alpha) inside the rim
+            while rho > 0.5 * span * ca:
+                rings.append(rho)
+                rho -= (span + pitch) * ca
+            gap = 3 * r                                    # wider apart when there are too few straws
+            while gap < R and sum(max(1, int(2 * math.pi * q // gap)) for q in rings) > n:
+                gap *= 1.1
+            for rho in rings:
+                k = max(1, int(2 * math.pi * rho // gap))
+                if len(pos) + k > n:
+                    break
                 for j in range(k):
                     ph = 2 * math.pi * (j + 0.5 * (len(pos) % 2)) / k
                     pos.append((cx + rho * math.cos(ph), cy + rho * math.sin(ph), tan * (R - rho) - r))
-                    a = 0.5 * (ph + math.pi / 2)
-                    quat.append((math.cos(a), 0.0, 0.0, math.sin(a)))
-                rho -= 2 * r
+                    # axis along (cos ph cos alpha, sin ph cos alpha, -sin alpha): turned about y
+                    # by alpha, then about z by ph, q = q_z(ph) q_y(alpha)
+                    c1, s1 = math.cos(0.5 * ph), math.sin(0.5 * ph)
+                    c2, s2 = math.cos(0.5 * alpha), math.sin(0.5 * alpha)
+                    quat.append((c1 * c2, -s1 * s2, c1 * s2, s1 * c2))
             m = len(pos)
             rr = R * np.sqrt(rng.random(n - m))
             ph = rng.random(n - m) * 2 * math.pi

@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import detmath
+
 
 @dataclass
 class RunDiagnostics:
@@ -113,7 +115,7 @@ class RunResult:
         for i, name in enumerate(self.body_templates):
             t = templates[name]
             rot = quaternion_to_matrix(self.quaternions[frame, i])
-            centres.append(self.positions_m[frame, i] + t.centres_m @ rot.T)
+            centres.append(self.positions_m[frame, i] + detmath.rotate_rows(t.centres_m, rot))
             radii.append(t.radii_m)
             owner.append(np.full(t.n_spheres, i))
         if not centres:
@@ -123,7 +125,8 @@ class RunResult:
 
 def quaternion_to_matrix(q) -> np.ndarray:
     """Rotation matrix (3, 3) of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
+    q = np.asarray(q, float)
+    w, x, y, z = q / detmath.norm3(q)
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
@@ -134,6 +137,6 @@ def quaternion_to_matrix(q) -> np.ndarray:
 def axis_angle_quaternion(axis, angle_rad: float) -> tuple[float, float, float, float]:
     """Unit quaternion of a rotation by ``angle_rad`` about ``axis``."""
     a = np.asarray(axis, float)
-    a = a / np.linalg.norm(a)
-    s = np.sin(0.5 * angle_rad)
-    return (float(np.cos(0.5 * angle_rad)), float(a[0] * s), float(a[1] * s), float(a[2] * s))
+    a = a / detmath.norm3(a)
+    s = detmath.sin(0.5 * float(angle_rad))
+    return (float(detmath.cos(0.5 * float(angle_rad))), float(a[0] * s), float(a[1] * s), float(a[2] * s))

@@ -25,6 +25,8 @@ import numpy as np
 
 from straw_errors import SceneError
 
+from . import detmath
+
 # --------------------------------------------------------------------------------------
 # materials and contact parameters
 # --------------------------------------------------------------------------------------
@@ -161,7 +163,7 @@ class ParticleTemplate:
     @property
     def bounding_radius_m(self) -> float:
         """Radius of the smallest origin-centred sphere enclosing all spheres."""
-        return float(np.max(np.linalg.norm(self.centres_m, axis=1) + self.radii_m))
+        return float(np.max(detmath.row_norms(self.centres_m) + self.radii_m))
 
     def to_dict(self) -> dict:
         return {
@@ -178,9 +180,9 @@ class ParticleTemplate:
 
 def sphere_template(name: str, material: Material, radius_m: float) -> ParticleTemplate:
     """A single solid sphere."""
-    vol = 4.0 / 3.0 * math.pi * radius_m**3
+    vol = 4.0 / 3.0 * math.pi * (radius_m * radius_m * radius_m)
     m = material.density_kg_m3 * vol
-    i = 0.4 * m * radius_m**2
+    i = 0.4 * m * (radius_m * radius_m)
     return ParticleTemplate(
         name, material.name, np.zeros((1, 3)), np.array([radius_m]), m, np.full(3, i), vol,
         {"kind": "sphere", "radius_m": radius_m},
@@ -228,7 +230,7 @@ def straw_cylinder(
     vol = math.pi * r * r * length_m
     m = material.density_kg_m3 * vol
     ix = 0.5 * m * r * r
-    iyz = m * (3 * r * r + length_m**2) / 12.0
+    iyz = m * (3 * r * r + length_m * length_m) / 12.0
     return ParticleTemplate(
         name, material.name, centres, np.full(int(n_spheres), r), m, np.array([ix, iyz, iyz]), vol,
         {"kind": "cylinder", "length_m": length_m, "diameter_m": diameter_m, "n_spheres": int(n_spheres)},
@@ -255,9 +257,10 @@ def straw_row(
     centres = np.vstack([one.centres_m + np.array([0.0, y, 0.0]) for y in ys])
     radii = np.tile(one.radii_m, n_straws)
     m1 = one.mass_kg
-    ix = n_straws * one.inertia_kg_m2[0] + m1 * float(np.sum(ys**2))
+    sum_y2 = math.fsum(float(y) * float(y) for y in ys)   # exactly rounded: the same on every machine
+    ix = n_straws * one.inertia_kg_m2[0] + m1 * sum_y2
     iy = n_straws * one.inertia_kg_m2[1]
-    iz = n_straws * one.inertia_kg_m2[2] + m1 * float(np.sum(ys**2))
+    iz = n_straws * one.inertia_kg_m2[2] + m1 * sum_y2
     return ParticleTemplate(
         name, material.name, centres, radii, n_straws * m1, np.array([ix, iy, iz]), n_straws * one.volume_m3,
         {"kind": "straw_row", "n_straws": int(n_straws), "length_m": length_m, "diameter_m": diameter_m,
@@ -293,13 +296,18 @@ def clump_template(
     dv = h**3
     vol = len(pts) * dv
     m = material.density_kg_m3 * vol
-    com = pts.mean(0)
+    # exactly rounded sums and a scalar Jacobi eigensolver: the template has the same bits on
+    # every machine (BLAS products and LAPACK depend on the CPU's kernel)
+    com = detmath.fsum_rows(pts) / len(pts)
     d = pts - com
-    inertia = material.density_kg_m3 * dv * (np.eye(3) * np.sum(d * d) - d.T @ d)
-    w, v = np.linalg.eigh(inertia)
-    if np.linalg.det(v) < 0:
+    second = np.array([[math.fsum((d[:, i] * d[:, j]).tolist()) for j in range(3)] for i in range(3)])
+    inertia = material.density_kg_m3 * dv * (np.eye(3) * (second[0, 0] + second[1, 1] + second[2, 2]) - second)
+    w, v = detmath.eigh3(inertia)
+    det = (v[0, 0] * (v[1, 1] * v[2, 2] - v[1, 2] * v[2, 1]) - v[0, 1] * (v[1, 0] * v[2, 2] - v[1, 2] * v[2, 0])
+           + v[0, 2] * (v[1, 0] * v[2, 1] - v[1, 1] * v[2, 0]))
+    if det < 0:
         v[:, 0] *= -1
-    centres_body = (c - com) @ v
+    centres_body = detmath.rotate_rows(c - com, v.T)
     return ParticleTemplate(name, material.name, centres_body, r, m, w, vol,
                             {"kind": "clump", "n_spheres": len(r)})
 
@@ -332,7 +340,7 @@ class Motion:
             raise SceneError(f"The 'kind' of a Motion must be one of fixed, translate, rotate. Got {self.kind!r} instead.")
         if self.stop_s < self.start_s:
             raise SceneError(f"Motion: stop_s ({self.stop_s}) is before start_s ({self.start_s}).")
-        if self.kind == "rotate" and np.linalg.norm(self.axis_direction) == 0:
+        if self.kind == "rotate" and detmath.norm3(self.axis_direction) == 0:
             raise SceneError("Motion: a rotation needs a non-zero axis_direction.")
 
     @staticmethod
@@ -343,7 +351,7 @@ class Motion:
     def rotate(axis_point_m, axis_direction, rate_rad_s: float, start_s: float = 0.0,
                stop_s: float = math.inf) -> "Motion":
         a = np.asarray(axis_direction, float)
-        a = a / np.linalg.norm(a)
+        a = a / detmath.norm3(a)
         return Motion("rotate", axis_point_m=tuple(float(v) for v in axis_point_m),
                       axis_direction=tuple(float(v) for v in a), rate_rad_s=float(rate_rad_s),
                       start_s=start_s, stop_s=stop_s)

@@ -60,7 +60,8 @@ MUR_SS = PARAMS["straw-steel.rolling_friction"]   # 0.211
 # small granular tests (sizes of tests/test_liggghts.py REDUCED: the pile must span several
 # sphere diameters for the profile fit): 3-sphere straws, 80 mm disc, fast lifting
 CYL_QUICK = {"n_straws": 400, "n_spheres": 3, "tube_inner_diameter_mm": 80.0, "tube_height_mm": 40.0,
-             "lift_speed_m_s": 0.1, "fill_max_s": 0.4, "settle_max_s": 0.4}
+             "lift_speed_m_s": 0.1, "fill_max_s": 0.4, "settle_max_s": 0.4,
+             "min_apex_ratio": 0.0}  # may keep a flat top (docs/validation.md 4.5): compared as it is
 CYL_FULL = dict(CYL_QUICK)
 SIDE_QUICK = {"n_straws": 60, "box_length_mm": 50.0, "box_width_mm": 25.0, "fill_height_mm": 20.0,
               "lift_speed_m_s": 0.2, "fill_max_s": 0.4, "settle_max_s": 0.3}

@@ -1,4 +1,4 @@
-"""Throughput benchmark of the built-in Numba DEM engine (issue 3 item 8; not a timed test).
+"""Throughput benchmark of the built-in Numba DEM engine (not a timed test).
 
     python bench/engine.py [--json] [--quick]
 

@@ -76,15 +76,29 @@ everywhere in three fits in a row, each followed by a run where the target came 
 GP is sure the response does not reach it inside the region), or at ``max_runs``.  The result
 says which.
 
-Failed runs and noise
----------------------
+Failed runs, replicates and noise
+---------------------------------
 A run whose response is NaN (the simulation failed) stays in ``runs`` and out of the fits,
-and no new run is placed within 0.1 coded units of it (failures come in regions).  The GP's
-white noise is fitted to the runs; with a handful of runs of a scattering response (random
-fills) it can come out too small, and the half-widths with it.  For such responses give the
+and no new run is placed within 0.1 coded units of a point none of whose runs gave a value
+(failures come in regions).
+
+``evaluate`` may run each point several times (replicates: the seeds of a random fill) and
+return one row per run with a ``point`` column (:data:`REPLICATE_COLUMN`, the row of the
+run's point in ``points``).  The GPs are then fitted to every replicate run, not to the
+means of the points: the white noise (``WhiteKernel``, or ``alpha``) is then the variance of
+a single run, estimated from the scatter of the replicates (pure error) and not confounded
+with the curvature of the response, and the standard deviation of the mean ``sigma_r``
+shrinks where more runs were made.  Fitted to the means instead, the white noise would be
+about the variance of a mean of ``n`` runs (``1/n`` of the scatter), or fall to its lower
+bound when a few means are interpolated exactly.  ``runs`` keeps one row per point (the
+mean of its replicates, and ``n_replicates``); :attr:`AdaptiveResult.replicates` holds the
+runs themselves.
+
+With a handful of single runs of a scattering response the fitted white noise can come out
+too small, and the half-widths with it.  For such responses run replicates, or give the
 known scatter (``gp_options={"kernel": ... + WhiteKernel(noise_level=sd**2 / var_y,
-"fixed")}``) or repeat runs; a standard deviation that the leave-one-out residuals show to be
-too small is scaled up (:func:`_loo_inflation`).
+"fixed")}``); a standard deviation that the leave-one-out residuals show to be too small is
+scaled up (:func:`_loo_inflation`).
 
 Example
 -------
@@ -114,10 +128,12 @@ from scipy import stats
 from doe_straw.errors import ConfigError, DataError, InversionError
 from doe_straw.factors import FactorSpace
 
-__all__ = ["adaptive_design", "adaptive_kernel", "AdaptiveResult", "ACQUISITIONS", "LOCATE_MODES"]
+__all__ = ["adaptive_design", "adaptive_kernel", "AdaptiveResult", "ACQUISITIONS", "LOCATE_MODES", "REPLICATE_COLUMN"]
 
 ACQUISITIONS = ("auto", "straddle", "solution")
 LOCATE_MODES = ("auto", "solution", "level_set")
+#: column of an ``evaluate`` result with one row per run: the row of the run's point in ``points``
+REPLICATE_COLUMN = "point"
 
 _FUNC = "adaptive_design"
 #: candidates closer than this (coded units, every factor) to a run already made are not run again
@@ -138,17 +154,24 @@ class AdaptiveResult:
     Attributes
     ----------
     runs : pandas.DataFrame
-        One row per run made (or given), in order: ``run`` (1-based), ``batch`` (0 for the
+        One row per point run (or given), in order: ``run`` (1-based), ``batch`` (0 for the
         initial design), ``source`` (``"given"``, ``"initial"`` or ``"adaptive"``), one column
-        per factor (actual units), the response columns ``evaluate`` returned, and
-        ``acquisition`` (the score of an adaptive point, tolerance units; NaN otherwise).
+        per factor (actual units), the target responses (the mean of the point's finite
+        replicate values; NaN when none is finite), ``n_replicates`` (runs made at the point)
+        and ``acquisition`` (the score of an adaptive point, tolerance units; NaN otherwise).
+    replicates : pandas.DataFrame
+        One row per replicate run, in order: ``run`` (the point's number in ``runs``), one
+        column per factor and the target responses as ``evaluate`` returned them (NaN for a
+        failed run).  These, not the means, are what the Gaussian processes are fitted to.
     history : list of dict
         One entry per GP fit (after the initial design and after every batch): ``fit``,
-        ``n_runs``, ``solution``, ``solution_half_width`` (factor units), ``solution_change``
-        (factor units, None for the first), ``located_solution`` and ``located_level_set``
-        (worst half-width in tolerance units; <= 1 means within tolerance; None where it does
-        not apply), ``predicted``, ``predicted_std``, ``noise_sd``, ``kernel``, ``converged``,
-        ``next`` (the points chosen after this fit, factor -> value).
+        ``n_runs`` (points), ``n_replicate_runs`` (runs fitted, replicates included),
+        ``solution``, ``solution_half_width`` (factor units), ``solution_change`` (factor
+        units, None for the first), ``located_solution`` and ``located_level_set`` (worst
+        half-width in tolerance units; <= 1 means within tolerance; None where it does not
+        apply), ``predicted``, ``predicted_std``, ``noise_sd`` (the fitted white noise as a
+        standard deviation of one run, response units), ``kernel``, ``converged``, ``next``
+        (the points chosen after this fit, factor -> value).
     solution : dict factor -> float, or None
         The final solution on the GP means, actual units (None if no point reaches the
         targets).
@@ -191,15 +214,21 @@ class AdaptiveResult:
     locate: str = "level_set"
     confidence: float = 0.95
     n_initial: int = 0
+    replicates: pd.DataFrame | None = field(default=None, repr=False)
 
     @property
     def n_runs(self) -> int:
-        """Number of runs made (given runs included)."""
+        """Number of points run (given ones included); each may have several replicate runs."""
         return int(len(self.runs))
 
     @property
+    def n_replicate_runs(self) -> int:
+        """Number of runs made in all, replicates included (as many as ``n_runs`` without replicates)."""
+        return int(len(self.replicates)) if self.replicates is not None else self.n_runs
+
+    @property
     def n_adaptive(self) -> int:
-        """Runs added by the acquisition."""
+        """Points added by the acquisition."""
         return int((self.runs["source"] == "adaptive").sum())
 
     @property
@@ -254,6 +283,9 @@ class AdaptiveResult:
                               else {k: _json(v) for k, v in self.predicted_std.items()}),
             "inversion": None if self.inversion is None else self.inversion.to_dict(),
             "runs": runs,
+            "n_replicate_runs": self.n_replicate_runs,
+            "replicates": ([] if self.replicates is None else
+                           [{k: _json(v) for k, v in r.items()} for r in self.replicates.to_dict(orient="records")]),
             "history": [_json(h) for h in self.history],
         }
 
@@ -494,27 +526,58 @@ def _initial(initial_design, space: FactorSpace, responses: list[str], rng) -> t
     raise _bad("initial_design", "None, an int >= 2 or a DataFrame of factor values", initial_design)
 
 
-def _run(evaluate: Callable, space: FactorSpace, Z: np.ndarray, responses: list[str]) -> pd.DataFrame:
-    """Call ``evaluate`` on coded points; return factor columns + the responses it returned."""
+def _run(evaluate: Callable, space: FactorSpace, Z: np.ndarray, responses: list[str]
+         ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Call ``evaluate`` on coded points.
+
+    Returns
+    -------
+    per_point : DataFrame
+        One row per point: the factor columns (actual units), each response as the mean of
+        its finite replicate values (NaN when none is finite) and ``n_replicates``.
+    replicates : DataFrame
+        One row per run: ``point`` (row of the point in this call, 0-based), the factor
+        columns and the responses as returned.
+    """
     points = space.to_actual(pd.DataFrame(np.atleast_2d(Z), columns=space.names))
+    n = len(points)
     out = evaluate(points.copy())
     if not isinstance(out, pd.DataFrame):
         raise DataError(f"evaluate(points) must return a pandas DataFrame of responses; "
                         f"got {type(out).__name__}.")
-    if len(out) != len(points):
-        raise DataError(f"evaluate(points) returned {len(out)} row(s) for {len(points)} point(s); "
-                        f"it must return one row per point, in order.")
     missing = [r for r in responses if r not in out.columns]
     if missing:
         raise DataError(f"evaluate(points) returned no column(s) {missing}; it returned "
                         f"{list(map(str, out.columns))}.")
     out = out.reset_index(drop=True).drop(columns=[c for c in space.names if c in out.columns])
+    if REPLICATE_COLUMN in out.columns:
+        col = pd.to_numeric(out[REPLICATE_COLUMN], errors="coerce").to_numpy(float)
+        ok = np.isfinite(col) & (col == np.round(col)) & (col >= 0) & (col < n)
+        if not ok.all() or set(col.astype(int)) != set(range(n)):
+            shown = list(out[REPLICATE_COLUMN])[:10]
+            raise DataError(f"evaluate(points) returned a {REPLICATE_COLUMN!r} column {shown}"
+                            f"{' ...' if len(out) > 10 else ''}; it must hold, for each run, the row (0 to {n - 1}) "
+                            f"of its point in `points`, every point at least once (several rows of one point are "
+                            f"its replicate runs).")
+        point = col.astype(int)
+    else:
+        if len(out) != n:
+            raise DataError(f"evaluate(points) returned {len(out)} row(s) for {n} point(s); it must return "
+                            f"one row per point, in order, or one row per run with a {REPLICATE_COLUMN!r} column "
+                            f"(the row of its point in `points`) for replicate runs.")
+        point = np.arange(n)
     for r in responses:
         try:
             out[r] = pd.to_numeric(out[r], errors="raise").astype(float)
         except (TypeError, ValueError):
             raise DataError(f"evaluate(points) returned non-numeric values of {r!r}.") from None
-    return pd.concat([points.reset_index(drop=True), out], axis=1)
+    reps = pd.concat([pd.DataFrame({REPLICATE_COLUMN: point}),
+                      points.iloc[point].reset_index(drop=True),
+                      out[responses].reset_index(drop=True)], axis=1)
+    means = reps.groupby(REPLICATE_COLUMN)[responses].mean().reindex(range(n))   # mean() skips NaN
+    per_point = pd.concat([points.reset_index(drop=True), means.reset_index(drop=True)], axis=1)
+    per_point["n_replicates"] = np.bincount(point, minlength=n).astype(int)
+    return per_point, reps
 
 
 # --- the algorithm --------------------------------------------------------------------------------
@@ -605,9 +668,12 @@ def adaptive_design(evaluate: Callable[[pd.DataFrame], pd.DataFrame], space, tar
     ----------
     evaluate : callable
         ``evaluate(points)`` runs the simulations: ``points`` is a DataFrame with one column
-        per factor (actual units), one row per run; it returns a DataFrame with one row per
-        point, in order, holding at least a column per target response (NaN for a run that
-        failed: it is kept in ``runs`` and left out of the fits).
+        per factor (actual units), one row per point; it returns a DataFrame holding at least
+        a column per target response (NaN for a run that failed: it is kept in ``runs`` and
+        left out of the fits), either with one row per point, in order, or with one row per
+        run and a ``point`` column (the row, 0-based, of the run's point in ``points``; every
+        point at least once) when it runs replicates: each replicate is then a run of its own
+        in the fits (module docstring, *Failed runs, replicates and noise*).
     space : FactorSpace
         The factors and their ranges; every run lies inside.
     targets : dict response -> float
@@ -622,7 +688,8 @@ def adaptive_design(evaluate: Callable[[pd.DataFrame], pd.DataFrame], space, tar
         How precisely the target must be located, factor units (one number for every factor,
         or one per factor).  Required.
     max_runs : int, default 20
-        Largest number of runs in all (initial and given runs included).
+        Largest number of points in all (initial and given ones included); with replicates
+        each point is several runs.
     seed : None, int or numpy.random.Generator
         Seeds the GP optimiser restarts, Latin hypercubes and (for 3+ factors) the candidate
         set; the same seed and the same responses give the same runs.
@@ -656,8 +723,9 @@ def adaptive_design(evaluate: Callable[[pd.DataFrame], pd.DataFrame], space, tar
     ConfigError
         A bad argument (the message names it and what is accepted).
     DataError
-        ``evaluate`` returned something unusable, or fewer than 2 runs gave a finite value of
-        a target response when the budget is spent.
+        ``evaluate`` returned something unusable (also a ``point`` column that does not name
+        every point's row), or fewer than 2 points gave a finite value of a target response
+        when the budget is spent.
     """
     from surrogates import GaussianProcessSurrogate
 
@@ -706,18 +774,24 @@ def adaptive_design(evaluate: Callable[[pd.DataFrame], pd.DataFrame], space, tar
     cand = _candidates(space, rng)
 
     frames: list[pd.DataFrame] = []
+    rep_frames: list[pd.DataFrame] = []
     if given is not None:
-        g = given.copy()
+        g = given.copy().reset_index(drop=True)
         g.insert(0, "source", "given")
         g.insert(0, "batch", 0)
+        g["n_replicates"] = 1
         frames.append(g)
+        rep_frames.append(_numbered(given.reset_index(drop=True).assign(
+            **{REPLICATE_COLUMN: np.arange(len(given))})[[REPLICATE_COLUMN] + space.names + responses], 1))
     if Z0.shape[0]:
-        f0 = _run(evaluate, space, Z0, responses)
+        f0, r0 = _run(evaluate, space, Z0, responses)
         f0.insert(0, "source", "initial")
         f0.insert(0, "batch", 0)
         frames.append(f0)
+        rep_frames.append(_numbered(r0, sum(len(f) for f in frames[:-1]) + 1))
     runs = pd.concat(frames, ignore_index=True)
     runs["acquisition"] = np.nan
+    reps = pd.concat(rep_frames, ignore_index=True)
     n_initial = len(runs)
 
     history: list[dict] = []
@@ -729,28 +803,34 @@ def adaptive_design(evaluate: Callable[[pd.DataFrame], pd.DataFrame], space, tar
     while True:
         # -- fit ---------------------------------------------------------------------------
         Zall = space.to_coded(runs[space.names]).to_numpy(float)
+        # the GP is fitted to every replicate run, not to the means of the points: its white
+        # noise then is the scatter of one run (pure error where a point has replicates), and
+        # the standard deviation of its mean shrinks where more runs were made
+        Zrep = space.to_coded(reps[space.names]).to_numpy(float)
         posts = []
         models = {}
         for r in responses:
-            ok = np.isfinite(runs[r].to_numpy(float))
-            if ok.sum() < 2:
+            n_points_ok = int(np.isfinite(runs[r].to_numpy(float)).sum())
+            if n_points_ok < 2:
                 if len(runs) >= max_runs:
-                    raise DataError(f"{_FUNC}: only {int(ok.sum())} of {len(runs)} runs gave a finite {r!r}; "
+                    raise DataError(f"{_FUNC}: only {n_points_ok} of {len(runs)} points gave a finite {r!r}; "
                                     f"a Gaussian process needs at least 2. Fix the failing runs.")
                 posts = None
                 break
+            y_rep = reps[r].to_numpy(float)
+            ok = np.isfinite(y_rep)
             model = GaussianProcessSurrogate(random_state=gp_seed, factor_names=space.names,
                                              factor_ranges=space.bounds, **gp_kw)
             with warnings.catch_warnings():
                 # few runs: the hyperparameter optimiser often ends on a bound; that is expected
                 warnings.simplefilter("ignore")
-                model.fit(runs.loc[ok, space.names], runs.loc[ok, r].to_numpy(float))
+                model.fit(reps.loc[ok, space.names], y_rep[ok])
             models[r] = model
-            posts.append(_Posterior(model.estimator_, Zall[ok], runs.loc[ok, r].to_numpy(float)))
+            posts.append(_Posterior(model.estimator_, Zrep[ok], y_rep[ok]))
         if posts is None:  # too many failed runs so far: more points, spread at random
             Znew = rng.uniform(-1.0, 1.0, size=(max(1, min(batch_size, max_runs - len(runs))), space.k))
             batch += 1
-            runs = _append(runs, _run(evaluate, space, Znew, responses), batch, [np.nan] * len(Znew))
+            runs, reps = _append(runs, reps, _run(evaluate, space, Znew, responses), batch, [np.nan] * len(Znew))
             continue
 
         # -- analyse -----------------------------------------------------------------------
@@ -792,7 +872,7 @@ def adaptive_design(evaluate: Callable[[pd.DataFrame], pd.DataFrame], space, tar
         ok_level = loc != "level_set" or (state.located_level_set is not None and state.located_level_set <= 1.0)
         converged = ok_solution and ok_change and ok_level
         entry = {
-            "fit": len(history) + 1, "n_runs": len(runs),
+            "fit": len(history) + 1, "n_runs": len(runs), "n_replicate_runs": len(reps),
             "solution": state.solution,
             "solution_half_width": (None if state.half_width_u is None else
                                     {n: float(h * tol[n]) for n, h in zip(space.names, state.half_width_u)}),
@@ -880,7 +960,7 @@ def adaptive_design(evaluate: Callable[[pd.DataFrame], pd.DataFrame], space, tar
         entry["next"] = [dict(zip(space.names, map(float, row)))
                          for row in space.to_actual(Znew)]
         batch += 1
-        runs = _append(runs, _run(evaluate, space, Znew, responses), batch, scores)
+        runs, reps = _append(runs, reps, _run(evaluate, space, Znew, responses), batch, scores)
 
     if state.solution is None or not converged:
         converged = False
@@ -894,12 +974,24 @@ def adaptive_design(evaluate: Callable[[pd.DataFrame], pd.DataFrame], space, tar
         predicted=state.predicted, predicted_std=state.predicted_std, inversion=state.inversion,
         converged=bool(converged), stop_reason=reason, tolerance=tol, targets=targets, models=models,
         acquisition=acq, locate=loc, confidence=float(confidence), n_initial=n_initial,
+        replicates=reps.reset_index(drop=True),
     )
 
 
-def _append(runs: pd.DataFrame, new: pd.DataFrame, batch: int, scores) -> pd.DataFrame:
-    new = new.copy()
-    new.insert(0, "source", "adaptive")
-    new.insert(0, "batch", batch)
-    new["acquisition"] = np.asarray(scores, float)
-    return pd.concat([runs, new], ignore_index=True)
+def _numbered(reps: pd.DataFrame, first_run: int) -> pd.DataFrame:
+    """Replicate rows of one ``evaluate`` call with ``run`` (the point's 1-based number in
+    the design) in place of ``point`` (its row in that call)."""
+    out = reps.copy()
+    out.insert(0, "run", out.pop(REPLICATE_COLUMN).to_numpy(int) + int(first_run))
+    return out
+
+
+def _append(runs: pd.DataFrame, reps: pd.DataFrame, new: tuple[pd.DataFrame, pd.DataFrame], batch: int,
+            scores) -> tuple[pd.DataFrame, pd.DataFrame]:
+    per_point, new_reps = new
+    per_point = per_point.copy()
+    per_point.insert(0, "source", "adaptive")
+    per_point.insert(0, "batch", batch)
+    per_point["acquisition"] = np.asarray(scores, float)
+    return (pd.concat([runs, per_point], ignore_index=True),
+            pd.concat([reps, _numbered(new_reps, len(runs) + 1)], ignore_index=True))

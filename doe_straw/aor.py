@@ -10,7 +10,15 @@ part of its surface profile between the rounded top and the toe, ``angle = atan(
 * :func:`angle_from_silhouettes` -- the same cone seen as a camera sees it: the exact
   silhouette of its spheres in side views, split at the apex, one line on each flank; what
   :func:`angle_from_image` measures on a photo, without the image.
+* :func:`angle_from_views` -- the silhouettes an experimenter photographs walking round the
+  pile: ``n_views`` side views at azimuths ``k * 180 / n_views`` deg, ``2 n_views`` flanks, the
+  angle their mean with a standard deviation and a within-pile standard error (see
+  "Flank statistics" below).
 * :func:`angle_from_positions_slope` -- the one slope left in a box (the side-plate test).
+* :func:`angle_from_slope_strips` -- that slope in ``n_strips`` strips across the box width,
+  one line each, the angle their mean with its standard deviation and standard error.
+* :func:`require_cone` -- refuse a heap that is not a cone (a flat-topped "mesa"), see
+  "Cone check" below.
 * :func:`angle_from_image` -- a photo of a physical pile, or a side view of a simulated one:
   grayscale, Otsu threshold, largest connected region, fill holes, upper boundary, one line
   on each flank (left and right of the apex).
@@ -35,6 +43,53 @@ final line is fitted to every profile point inside that window (repeated until t
 no longer changes).  Choosing the points by their horizontal position rather than by their
 height avoids the bias of selecting on the fitted variable, which would flatten the line.
 
+Flank statistics
+----------------
+Every result built from several flanks (directions, views or strips) carries their mean
+``angle_deg``, their sample standard deviation ``std_deg`` (``ddof=1``) and a standard error
+``se_deg`` of the mean.  The flanks of one pile are not independent samples: two side views a
+few tens of degrees apart see many of the same spheres on their outlines.  On a cone of
+angle ``angle``, a bump one straw diameter ``d`` high at horizontal distance ``u`` from the
+apex tops the silhouette of every view whose flank faces within about
+``+-sqrt(2 d / (u tan(angle)))`` rad of the bump's azimuth (the cone surface falls below the
+outline by ``u tan(angle) delta^2 / 2`` at an azimuth ``delta`` off it), some +-45 deg at
+mid-flank (``u`` = 20 mm) for 5.5 mm straw at 40 deg.  When the flanks face directions
+equally spaced round the full circle (the views of :func:`angle_from_views`, the two default
+views, the four default slab directions), the ``n`` flank angles ``a_j``, ordered by the
+direction they face, are treated as one period of a stationary circular series and::
+
+    se = s / sqrt(n_eff),   n_eff = n / tau,
+    tau = 1 + 2 * sum_{k=1}^{K} rho_k     (lag n / 2, when n is even, counted once)
+
+with ``s`` the sample standard deviation and ``rho_k`` the circular sample autocorrelation at
+a lag of ``k`` flanks, ``rho_k = sum_j (a_j - m)(a_{j+k} - m) / sum_j (a_j - m)^2``; the sum
+stops before the first lag whose ``rho_k`` is not positive (the initial-positive-sequence
+truncation of Geyer, Statistical Science 7, 1992, applied to single lags), since all ``n - 1``
+sample autocorrelations of a circular series sum to -1 and the far lags are noise.  This is
+the variance of the mean of a correlated stationary series (the effective sample size of
+Bayley and Hammersley, JRSS Suppl. 8, 1946) with the correlation measured on the pile itself.
+``n_eff`` lies in ``[1, n]``; with no positive lag-1 correlation it is ``n`` and ``se`` is
+``s / sqrt(n)``.  When the flanks are not equally spaced, ``se = s / sqrt(n)`` and
+``n_eff = n``: a lower bound, since nearby flanks are positively correlated.  The standard
+error is the within-pile part of the uncertainty (how well the flanks of this pile fix its
+mean angle); repeats with other fill seeds add the pile-to-pile part.
+
+Cone check
+----------
+A heap that stopped as a truncated cone (material held up, a plateau left where the tube
+stood) is not a cone of repose, but its flanks fit straight lines all the same.
+:func:`require_cone` compares the heap's highest surface point above the base, ``h``, with
+the apex height ``H`` of the cone through the fitted flanks (each flank line extrapolated to
+the apex position, i.e. its intercept at distance 0 from the apex or the disc centre, mean
+over the flanks): ``h / H < min_apex_ratio`` raises :class:`doe_straw.errors.DataError`.
+For an ideal truncated cone of base radius ``R`` with a flat top of radius ``r_top``,
+``h / H = 1 - r_top / R``: a limit ``L`` refuses a plateau wider than ``1 - L`` of the base
+diameter (0.75: a quarter).  A cone whose top is rounded by a circular arc tangent to the
+flanks at the upper edge of the flank window (``exclude_top_fraction`` ``f`` of the height,
+the most rounding the flank fit is made to leave out) has
+``h / H = 1 / ((1 - f) + f (1 + cos a) / cos a)`` at flank angle ``a``: for ``f = 0.2``, 0.81
+at 30 deg, 0.79 at 40 deg, 0.76 at 50 deg, 0.71 at 60 deg.
+
 Examples
 --------
 >>> import numpy as np
@@ -57,8 +112,9 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
-from scipy import ndimage, stats
+from scipy import ndimage
 
+from backends import detmath
 from doe_straw.errors import ConfigError, DataError
 
 __all__ = [
@@ -70,6 +126,10 @@ __all__ = [
     "angle_from_positions",
     "angle_from_positions_slope",
     "angle_from_silhouettes",
+    "angle_from_views",
+    "angle_from_slope_strips",
+    "StripsResult",
+    "require_cone",
     "angle_from_image",
     "render_side_view",
     "read_image",
@@ -170,6 +230,18 @@ class ReposeResult:
         Highest sphere top above ``base_z_m`` over all profiles, m.
     bin_width_m, slab_half_width_m : float
         Binning used, m.
+    se_deg : float
+        Within-pile standard error of ``angle_deg``, degrees: ``std_deg / sqrt(n_effective)``
+        (module notes, "Flank statistics"); NaN for one flank.
+    n_effective : float
+        Effective number of independent flanks, in ``[1, n_flanks]`` (``n_flanks`` when the
+        correlation between neighbouring flanks was not estimated or not positive).
+    cone_apex_height_m : float
+        Apex height above ``base_z_m`` of the cone through the fitted flanks (each flank line
+        extrapolated to the apex position, mean over the flanks), m.
+    cone_base_diameter_m : float
+        Base diameter of that cone (twice the mean distance at which the flank lines reach
+        ``base_z_m``), m.
     """
 
     angle_deg: float
@@ -180,12 +252,28 @@ class ReposeResult:
     apex_height_m: float
     bin_width_m: float
     slab_half_width_m: float
+    se_deg: float = math.nan
+    n_effective: float = math.nan
+    cone_apex_height_m: float = math.nan
+    cone_base_diameter_m: float = math.nan
 
     @property
     def std_deg(self) -> float:
-        """Sample standard deviation of the directional angles, degrees (0 for one)."""
-        values = np.array(list(self.directional_deg.values()), dtype=float)
-        return float(values.std(ddof=1)) if values.size > 1 else 0.0
+        """Sample standard deviation (``ddof=1``) of the flank angles, degrees (0 for one)."""
+        values = list(self.directional_deg.values())
+        return _sd(values) if len(values) > 1 else 0.0
+
+    @property
+    def n_flanks(self) -> int:
+        """Number of flanks (profiles) the angle is the mean of."""
+        return len(self.directional_deg)
+
+    @property
+    def apex_ratio(self) -> float:
+        """``apex_height_m / cone_apex_height_m``: about 1 for a cone, lower for a flat top."""
+        if not (math.isfinite(self.cone_apex_height_m) and self.cone_apex_height_m > 0):
+            return math.nan
+        return float(self.apex_height_m / self.cone_apex_height_m)
 
     def plot(self, ax=None):
         """Draw every profile and its flank line on ``ax`` (a new figure when None).
@@ -244,6 +332,42 @@ class SlopeResult:
         ax.set_ylabel("height (mm)")
         ax.legend(fontsize="small")
         return ax
+
+
+@dataclass(frozen=True)
+class StripsResult:
+    """Angle of a slope measured in strips across its width (side-plate test).
+
+    Attributes
+    ----------
+    angle_deg : float
+        Mean of the strip angles, degrees.
+    strip_deg : tuple of float, length K
+        Angle of each strip, degrees, in order of the lateral coordinate.
+    strips : tuple of SlopeResult, length K
+        Profile and fitted line of each strip.
+    lateral_edges_m : numpy.ndarray, shape (K + 1,)
+        Edges of the strips in the lateral coordinate (see
+        :func:`angle_from_positions_slope`), m.
+    std_deg : float
+        Sample standard deviation (``ddof=1``) of the strip angles, degrees; NaN for one.
+    se_deg : float
+        ``std_deg / sqrt(K)``, degrees; NaN for one strip.  The strips hold disjoint sets of
+        sphere centres, but one straw can lie across two strips and the outflow moves the
+        strips together, so read it as a lower bound.
+    """
+
+    angle_deg: float
+    strip_deg: tuple
+    strips: tuple
+    lateral_edges_m: np.ndarray
+    std_deg: float
+    se_deg: float
+
+    @property
+    def n_strips(self) -> int:
+        """Number of strips."""
+        return len(self.strips)
 
 
 @dataclass(frozen=True)
@@ -477,6 +601,56 @@ def _new_axes(ax):
 # =========================================================================================
 # the flank fit shared by both methods
 # =========================================================================================
+class _Line(tuple):
+    """Least-squares line ``z = slope x + intercept`` with the slope's standard error."""
+
+    slope = property(lambda self: self[0])
+    intercept = property(lambda self: self[1])
+    stderr = property(lambda self: self[2])
+    rvalue = property(lambda self: self[3])
+
+
+def _line_fit(x: np.ndarray, z: np.ndarray) -> _Line:
+    """Ordinary least squares of ``z`` on ``x`` (as ``scipy.stats.linregress``) with exactly
+    rounded sums (``math.fsum``), so that a pile gives the same angle on every CPU: NumPy's
+    reductions and BLAS products change their summation order with the instruction set."""
+    x = np.asarray(x, float)
+    z = np.asarray(z, float)
+    n = x.size
+    if n < 2:
+        return _Line((math.nan, math.nan, math.nan, math.nan))
+    mx = math.fsum(x.tolist()) / n
+    mz = math.fsum(z.tolist()) / n
+    dx = x - mx
+    dz = z - mz
+    sxx = math.fsum((dx * dx).tolist())
+    szz = math.fsum((dz * dz).tolist())
+    sxz = math.fsum((dx * dz).tolist())
+    if not sxx > 0:
+        return _Line((math.nan, math.nan, math.nan, math.nan))
+    slope = sxz / sxx
+    intercept = mz - slope * mx
+    r = sxz / math.sqrt(sxx * szz) if szz > 0 else 0.0
+    r = max(-1.0, min(1.0, r))
+    stderr = math.sqrt(max(0.0, (1.0 - r * r) * szz / sxx / (n - 2))) if n > 2 else 0.0
+    return _Line((slope, intercept, stderr, r))
+
+
+def _mean(values) -> float:
+    """Exactly rounded mean (the same bits on every CPU)."""
+    v = [float(a) for a in values]
+    return math.fsum(v) / len(v) if v else math.nan
+
+
+def _sd(values) -> float:
+    """Sample standard deviation (ddof 1) with exactly rounded sums."""
+    v = np.asarray([float(a) for a in values])
+    if v.size < 2:
+        return math.nan
+    d = v - _mean(v)
+    return math.sqrt(math.fsum((d * d).tolist()) / (v.size - 1))
+
+
 def _fit_flank(x: np.ndarray, z: np.ndarray, z_base: float, z_apex: float, top: float,
                toe: float, *, what: str, min_points: int, aspect: float = 1.0) -> FlankFit:
     """Fit ``z = a x + b`` to the flank of the profile ``(x, z)``; see the module notes.
@@ -497,7 +671,7 @@ def _fit_flank(x: np.ndarray, z: np.ndarray, z_base: float, z_apex: float, top: 
             f"{z_hi:.6g}; at least {min_points} are needed. The pile is too small for the "
             f"resolution (bin width or image size) or the exclusion fractions are too large."
         )
-    fit = stats.linregress(x[mask], z[mask])
+    fit = _line_fit(x[mask], z[mask])
     for _ in range(10):
         if not (math.isfinite(fit.slope) and fit.slope != 0.0):
             break
@@ -507,14 +681,14 @@ def _fit_flank(x: np.ndarray, z: np.ndarray, z_base: float, z_apex: float, top: 
         if new.sum() < min_points or np.array_equal(new, mask):
             break
         mask = new
-        fit = stats.linregress(x[mask], z[mask])
+        fit = _line_fit(x[mask], z[mask])
     if not (math.isfinite(fit.slope) and fit.slope != 0.0):
         raise DataError(f"The {what} is flat: the fitted line has no slope.")
     resid = z[mask] - (fit.slope * x[mask] + fit.intercept)
     return FlankFit(
         slope=float(fit.slope),
         intercept=float(fit.intercept),
-        angle_deg=float(np.degrees(np.arctan(abs(fit.slope) * aspect))),
+        angle_deg=math.degrees(detmath.atan2(abs(fit.slope) * aspect, 1.0)),
         window=(float(x[mask].min()), float(x[mask].max())),
         z_window=(float(z_lo), float(z_hi)),
         n_points=int(mask.sum()),
@@ -534,6 +708,68 @@ def _binned_max(s: np.ndarray, top: np.ndarray, bin_width: float) -> tuple[np.nd
     keep = np.isfinite(height)
     centres = (np.arange(height.size) + offset + 0.5) * bin_width
     return centres[keep], height[keep]
+
+
+def _flank_statistics(angles: dict) -> tuple[float, float]:
+    """``(se_deg, n_effective)`` of the mean of the flank angles ``{facing_deg: angle_deg}``.
+
+    See the module notes, "Flank statistics": an effective-sample-size correction from the
+    circular autocorrelation when the facings are equally spaced round the circle, else
+    ``n_effective = n`` (the standard error is then a lower bound).
+    """
+    facing = np.array([float(d) % 360.0 for d in angles], dtype=float)
+    order = np.argsort(facing)
+    a = np.array(list(angles.values()), dtype=float)[order]
+    n = a.size
+    if n < 2:
+        return math.nan, float(n)
+    sd = _sd(a)
+    gaps = np.diff(np.append(facing[order], facing[order][0] + 360.0))
+    n_eff = float(n)
+    dev = a - _mean(a)
+    c0 = math.fsum((dev * dev).tolist())
+    if n >= 3 and c0 > 0.0 and np.allclose(gaps, 360.0 / n, rtol=0.0, atol=1e-6):
+        tau = 1.0
+        for k in range(1, n // 2 + 1):
+            rho = math.fsum((dev * np.roll(dev, -k)).tolist()) / c0
+            if rho <= 0.0:
+                break
+            tau += rho if 2 * k == n else 2.0 * rho
+        n_eff = float(min(n, max(1.0, n / tau)))
+    return sd / math.sqrt(n_eff), n_eff
+
+
+def _cone_through_flanks(profiles: dict, base_z: float) -> tuple[float, float]:
+    """``(apex height above base_z, base diameter)`` of the cone through the flank lines, m.
+
+    Every profile's ``distance_m`` is measured from the apex position (silhouettes) or the
+    pile centre (slabs), so a flank line's intercept is its height at the apex.
+    """
+    heights = np.array([p.fit.intercept - base_z for p in profiles.values()], dtype=float)
+    slopes = np.array([abs(p.fit.slope) for p in profiles.values()], dtype=float)
+    apex = float(heights.mean())
+    base = float(2.0 * np.mean(heights / slopes)) if np.all(slopes > 0) else math.nan
+    return apex, base
+
+
+def _repose_result(angles: dict, profiles: dict, *, centre: tuple[float, float], base_z: float,
+                   apex_z: float, bin_width: float, half_width: float) -> ReposeResult:
+    se, n_eff = _flank_statistics(angles)
+    cone_h, cone_d = _cone_through_flanks(profiles, base_z)
+    return ReposeResult(
+        angle_deg=_mean(angles.values()),
+        directional_deg=angles,
+        profiles=profiles,
+        base_centre_m=centre,
+        base_z_m=base_z,
+        apex_height_m=apex_z - base_z,
+        bin_width_m=bin_width,
+        slab_half_width_m=half_width,
+        se_deg=se,
+        n_effective=n_eff,
+        cone_apex_height_m=cone_h,
+        cone_base_diameter_m=cone_d,
+    )
 
 
 # =========================================================================================
@@ -589,7 +825,9 @@ def angle_from_positions(
     Returns
     -------
     ReposeResult
-        ``angle_deg`` (mean over directions), ``directional_deg``, the profiles and fits.
+        ``angle_deg`` (mean over directions), ``directional_deg``, the profiles and fits,
+        ``std_deg``, ``se_deg`` and ``n_effective`` (module notes, "Flank statistics"), and the
+        cone through the flanks (``cone_apex_height_m``, ``apex_ratio``).
 
     Raises
     ------
@@ -648,16 +886,8 @@ def angle_from_positions(
         profiles[d] = SurfaceProfile(direction_deg=d, distance_m=s, height_m=h,
                                      n_particles=n, fit=fit)
         angles[d] = fit.angle_deg
-    return ReposeResult(
-        angle_deg=float(np.mean(list(angles.values()))),
-        directional_deg=angles,
-        profiles=profiles,
-        base_centre_m=(cx, cy),
-        base_z_m=base_z,
-        apex_height_m=apex - base_z,
-        bin_width_m=bin_w,
-        slab_half_width_m=half_w,
-    )
+    return _repose_result(angles, profiles, centre=(cx, cy), base_z=base_z, apex_z=apex,
+                          bin_width=bin_w, half_width=half_w)
 
 
 def angle_from_silhouettes(
@@ -710,7 +940,9 @@ def angle_from_silhouettes(
     -------
     ReposeResult
         ``angle_deg``, ``directional_deg`` (flank direction -> angle), ``profiles`` (one per
-        flank; ``distance_m`` is the distance from the apex along the image's horizontal).
+        flank; ``distance_m`` is the distance from the apex along the image's horizontal),
+        ``std_deg``, ``se_deg`` and ``n_effective`` (module notes, "Flank statistics"), and the
+        cone through the flanks (``cone_apex_height_m``, ``apex_ratio``).
 
     Raises
     ------
@@ -767,16 +999,129 @@ def angle_from_silhouettes(
             profiles[facing] = SurfaceProfile(direction_deg=facing, distance_m=dist, height_m=z[sel],
                                               n_particles=int(u.size), fit=fit)
             angles[facing] = fit.angle_deg
-    return ReposeResult(
-        angle_deg=float(np.mean(list(angles.values()))),
-        directional_deg=angles,
-        profiles=profiles,
-        base_centre_m=(cx, cy),
-        base_z_m=base_z,
-        apex_height_m=apex_z - base_z,
-        bin_width_m=step,
-        slab_half_width_m=math.inf,
-    )
+    return _repose_result(angles, profiles, centre=(cx, cy), base_z=base_z, apex_z=apex_z,
+                          bin_width=step, half_width=math.inf)
+
+
+def angle_from_views(
+    centres_m,
+    radii_m,
+    n_views: int = 8,
+    base_z_m: float = 0.0,
+    bin_width_m: float | None = None,
+    exclude_top_fraction: float = 0.2,
+    exclude_toe_fraction: float = 0.15,
+    base_centre_m: Sequence[float] | None = None,
+    base_radius_m: float | None = None,
+) -> ReposeResult:
+    """Angle of repose from side views all round the pile, as an experimenter walking round
+    it with a camera would photograph it.
+
+    ``n_views`` silhouettes (:func:`angle_from_silhouettes`) seen along the azimuths
+    ``k * 180 / n_views`` deg, ``k = 0 .. n_views - 1``; each view shows two flanks, facing
+    ``view + 90`` and ``view - 90`` deg, so the ``2 n_views`` flanks face directions
+    ``180 / n_views`` deg apart all round the pile, each fitted as a photo's flank is.  The
+    angle is the mean of the flank angles; ``std_deg`` is their sample standard deviation
+    and ``se_deg`` the within-pile standard error of the mean,
+
+        se_deg = std_deg / sqrt(n_eff),  n_eff = 2 n_views / (1 + 2 sum_k rho_k),
+
+    with ``rho_k`` the circular autocorrelation of the flank angles at a lag of ``k`` flanks,
+    summed over the initial run of positive lags (module notes, "Flank statistics").  Views
+    close together share the spheres on their outlines, so their flanks are positively
+    correlated and ``n_eff`` is below the flank count; ``SD / sqrt(2 n_views)`` would
+    understate the error.
+
+    With an even ``n_views`` the four flanks facing 0, 90, 180 and 270 deg are among them
+    (the BRIEF's four perpendicular directions); ``n_views=2`` is the two perpendicular
+    views of :func:`angle_from_silhouettes`' default.
+
+    Parameters
+    ----------
+    centres_m, radii_m
+        Sphere centres (S, 3) and radii (S,) or one radius, m.
+    n_views : int, optional
+        Number of side views, in [1, 180] (azimuths at least 1 deg apart).
+    base_z_m, bin_width_m, exclude_top_fraction, exclude_toe_fraction, base_centre_m, base_radius_m
+        As in :func:`angle_from_silhouettes`.
+
+    Returns
+    -------
+    ReposeResult
+        ``angle_deg``, ``std_deg``, ``se_deg``, ``n_effective``, ``n_flanks`` (``2 n_views``),
+        ``directional_deg`` (flank direction, deg -> angle, deg) and the profiles.
+
+    Raises
+    ------
+    DataError
+        As :func:`angle_from_silhouettes`.
+    ConfigError
+        A bad option value.
+    """
+    func = "angle_from_views"
+    if isinstance(n_views, (bool, np.bool_)) or not isinstance(n_views, (int, np.integer)) \
+            or not 1 <= int(n_views) <= 180:
+        raise ConfigError(
+            f"The 'n_views' parameter of {func} must be an int in [1, 180] (views at least "
+            f"1 deg apart). Got {n_views!r} instead."
+        )
+    n = int(n_views)
+    views = [k * 180.0 / n for k in range(n)]
+    return angle_from_silhouettes(centres_m, radii_m, view_directions_deg=views, base_z_m=base_z_m,
+                                  bin_width_m=bin_width_m, exclude_top_fraction=exclude_top_fraction,
+                                  exclude_toe_fraction=exclude_toe_fraction,
+                                  base_centre_m=base_centre_m, base_radius_m=base_radius_m)
+
+
+def require_cone(result: ReposeResult, min_apex_ratio: float, *, test_name: str,
+                 option_name: str = "min_apex_ratio") -> None:
+    """Raise DataError when the measured heap is not a cone (module notes, "Cone check").
+
+    Parameters
+    ----------
+    result : ReposeResult
+        A measured pile (its ``apex_height_m`` and ``cone_apex_height_m``).
+    min_apex_ratio : float
+        Smallest accepted ``apex_height_m / cone_apex_height_m``, in [0, 1]; 0 turns the
+        check off.  A limit ``L`` refuses a truncated cone whose flat top is wider than
+        ``1 - L`` of its base diameter (module notes, "Cone check").
+    test_name : str
+        Named in the message (the virtual test, e.g. ``"lifting-cylinder"``).
+    option_name : str, optional
+        The option the message tells the user to change.
+
+    Raises
+    ------
+    DataError
+        The heap's top is below ``min_apex_ratio`` of the apex of the cone through its
+        flanks; the message names the test, the heap's height and base (mm) and the option.
+    ConfigError
+        ``min_apex_ratio`` outside [0, 1].
+    """
+    limit = _float_param(min_apex_ratio, option_name, "require_cone", low=0.0, high=1.0,
+                         high_open=False, accepted="a float in [0, 1] (0: no check)")
+    if limit <= 0.0:
+        return
+    ratio = result.apex_ratio
+    if not math.isfinite(ratio):
+        raise DataError(
+            f"The heap of the {test_name} test cannot be checked for a cone: the flank lines "
+            f"through it meet {result.cone_apex_height_m * 1e3:.1f} mm above the base. Set the "
+            f"option {option_name}=0 to measure it without the check."
+        )
+    if ratio < limit:
+        raise DataError(
+            f"The heap of the {test_name} test is not a cone and is not measured as one: its "
+            f"top stands {result.apex_height_m * 1e3:.1f} mm above the base, "
+            f"{ratio:.2f} of the {result.cone_apex_height_m * 1e3:.1f} mm apex of the cone "
+            f"through its {result.n_flanks} fitted flanks (flank angle "
+            f"{result.angle_deg:.1f} deg, base {result.cone_base_diameter_m * 1e3:.1f} mm "
+            f"across); at least {limit:g} is required ({option_name}), which refuses a flat "
+            f"top wider than {1.0 - limit:.2g} of the base. Such a heap did not slump into a "
+            f"cone of repose (a fill lower than the cone its angle needs on this base leaves a "
+            f"plateau): fill the tube higher, or lower the option {option_name} (0 turns the "
+            f"check off)."
+        )
 
 
 def angle_from_positions_slope(
@@ -882,6 +1227,88 @@ def angle_from_positions_slope(
         base_z_m=base_z,
         top_height_m=float(h.max()) - base_z,
         bin_width_m=bin_w,
+    )
+
+
+def angle_from_slope_strips(
+    centres_m,
+    radii_m,
+    lateral_range_m: Sequence[float],
+    n_strips: int = 4,
+    flow_direction: Sequence[float] = (1.0, 0.0, 0.0),
+    base_z_m: float = 0.0,
+    bin_width_m: float | None = None,
+    exclude_top_fraction: float = 0.2,
+    exclude_toe_fraction: float = 0.2,
+) -> StripsResult:
+    """Angle of the slope left in a box, in ``n_strips`` strips across its width.
+
+    ``lateral_range_m`` (the box width) is cut into ``n_strips`` equal strips of the lateral
+    coordinate; each is measured by :func:`angle_from_positions_slope` with that strip as its
+    ``lateral_range_m``.  The angle is the mean of the strip angles, with their sample
+    standard deviation and ``se_deg = std_deg / sqrt(n_strips)`` (a lower bound, see
+    :class:`StripsResult`).
+
+    Parameters
+    ----------
+    centres_m, radii_m
+        Sphere centres (S, 3) and radii (S,) or one radius, m.
+    lateral_range_m : pair of float
+        ``(low, high)`` of the lateral coordinate covered by the strips, m.
+    n_strips : int, optional
+        Number of strips, >= 1.
+    flow_direction, base_z_m, bin_width_m, exclude_top_fraction, exclude_toe_fraction
+        As in :func:`angle_from_positions_slope`.
+
+    Returns
+    -------
+    StripsResult
+
+    Raises
+    ------
+    DataError
+        A strip with too few spheres or profile points (the message names the strip).
+    ConfigError
+        A bad option value.
+    """
+    func = "angle_from_slope_strips"
+    if isinstance(n_strips, (bool, np.bool_)) or not isinstance(n_strips, (int, np.integer)) \
+            or n_strips < 1:
+        raise ConfigError(
+            f"The 'n_strips' parameter of {func} must be an int >= 1. Got {n_strips!r} instead."
+        )
+    try:
+        lo, hi = (float(v) for v in lateral_range_m)
+    except (TypeError, ValueError):
+        lo = hi = math.nan
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise ConfigError(
+            f"The 'lateral_range_m' parameter of {func} must be a pair (low, high) of finite "
+            f"floats with low < high, m. Got {lateral_range_m!r} instead."
+        )
+    edges = np.linspace(lo, hi, int(n_strips) + 1)
+    strips = []
+    for k in range(int(n_strips)):
+        try:
+            strips.append(angle_from_positions_slope(
+                centres_m, radii_m, flow_direction=flow_direction, base_z_m=base_z_m,
+                bin_width_m=bin_width_m, exclude_top_fraction=exclude_top_fraction,
+                exclude_toe_fraction=exclude_toe_fraction,
+                lateral_range_m=(float(edges[k]), float(edges[k + 1]))))
+        except DataError as exc:
+            raise DataError(
+                f"Strip {k + 1} of {int(n_strips)} (lateral coordinate {edges[k] * 1e3:.4g} to "
+                f"{edges[k + 1] * 1e3:.4g} mm) of {func}: {exc}"
+            ) from None
+    a = np.array([st.angle_deg for st in strips], dtype=float)
+    sd = _sd(a)
+    return StripsResult(
+        angle_deg=_mean(a),
+        strip_deg=tuple(float(v) for v in a),
+        strips=tuple(strips),
+        lateral_edges_m=edges,
+        std_deg=sd,
+        se_deg=sd / math.sqrt(a.size) if a.size > 1 else math.nan,
     )
 
 

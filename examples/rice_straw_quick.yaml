@@ -1,6 +1,6 @@
 # The rice-straw calibration chain of BRIEF §4 at tiny sizes on the built-in Numba engine:
 # the same steps and designs as rice_straw.yaml, with the bulk tests shrunk (lifting
-# cylinder: 80 x 40 mm tube, 400 three-sphere straws, lifted at 0.1 m/s; side-plate: small boxes and
+# cylinder: 80 x 50 mm tube, 500 three-sphere straws, lifted at 0.1 m/s; side-plate: small boxes and
 # few straws) and the slow single-body tests shortened (tilt 20 deg/s, shorter records).
 # Run time: see the README (measured on a 2-core machine).  The angles of repose of such small heaps are rough: use
 # rice_straw.yaml for values you want to keep.
@@ -97,17 +97,19 @@ steps:
            match: release_height_mm, tolerance: 2.0}
 
   # 5. straw-straw friction mu_2 and rolling friction mu'_2 together: rotatable CCD
-  #    (alpha 1.414, 5 centre points, 13 runs), full quadratic with ANOVA, target the mean
-  #    angle of repose.  One target, two factors: the solution is a curve; the reported
+  #    (alpha 1.414, 5 centre points, 13 points), each point on 3 seeds (the default repeats
+  #    of a random-fill test, 39 runs), full quadratic with ANOVA, target the mean angle of repose.  One target, two factors: the solution is a curve; the reported
   #    point is the one closest to the design centre.  Verification: 3 seeded repeats.
   - name: mu_2
     test: lifting-cylinder
-    # 150 straws in a 60 mm tube left heaps too small for the profile fit (measured);
-    # 400 three-sphere straws in an 80 mm tube give measurable heaps
-    # 2.5 mm profile bins: at the default (one sphere diameter, 5.5 mm) the flanks of these
-    # heaps (about 25-30 mm high) held 2-3 profile points and 21 of 42 runs failed the fit
-    options: {tube_inner_diameter_mm: 80, tube_height_mm: 40, n_straws: 400, n_spheres: 3,
-              lift_speed_m_s: 0.1, fill_max_s: 0.4, settle_max_s: 0.4, profile_bin_mm: 2.5}
+    # 500 three-sphere straws in an 80 x 50 mm tube, the angle read from 8 side views (the
+    # default).  At the design centre, 10 seeds: 9 cones with SD 0.63 deg between seeds and one
+    # domed heap (apex ratio 0.698) that the cone check refuses (SD 1.47 deg with it); 400
+    # straws in 80 x 40 mm gave SD 1.27 deg over its 9 cones, and 500 in a 70 x 60 mm tube (a
+    # taller column that collapses further) 3.05 deg over 7 (docs/validation.md 4.6).  At the
+    # high-friction corners more heaps of this size stop domed; those runs are recorded as failed
+    options: {tube_inner_diameter_mm: 80, tube_height_mm: 50, n_straws: 500, n_spheres: 3,
+              lift_speed_m_s: 0.1, fill_max_s: 0.4, settle_max_s: 0.4}
     factors:
       # wider and lower than the study's pre-simulated ranges (0.35-0.45, 0.06-0.08): over
       # those the built-in engine's heaps of this size measured 33.7-44.5 deg, above the

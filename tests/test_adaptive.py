@@ -158,3 +158,69 @@ def test_failed_runs_are_kept_and_left_out_of_the_fit():
                           seed=0, gp_options={"n_restarts_optimizer": 0})
     assert res.converged and abs(res.solution[E] - E_TRUE) <= E_TOL
     assert res.runs["rebound_height_mm"].isna().sum() == 1 and res.runs[E].max() == 0.45
+
+
+# --- replicates ------------------------------------------------------------------------------------------
+NOISE_SD_MM = 0.3          # scatter of one run of the noisy rebound below, mm
+N_REPLICATES = 5
+N_POINTS = 12
+
+
+def _noisy_rebound(seed: int):
+    """The drop test with a run-to-run scatter of NOISE_SD_MM (as a random fill would give):
+    ``replicates(points)`` returns N_REPLICATES runs per point (a ``point`` column), and
+    ``means(points)`` the mean of those same runs per point (one row per point)."""
+    rng = np.random.default_rng(seed)
+    drawn: dict[float, np.ndarray] = {}
+
+    def replicates(points):
+        e = points[E].to_numpy()
+        y = H_RELEASE_MM * e[:, None] ** 2 + NOISE_SD_MM * rng.standard_normal((len(e), N_REPLICATES))
+        drawn.update({float(x): row for x, row in zip(e, y)})
+        return pd.DataFrame({"point": np.repeat(np.arange(len(e)), N_REPLICATES), "rebound_height_mm": y.ravel()})
+
+    def means(points):
+        return pd.DataFrame({"rebound_height_mm": [drawn[float(x)].mean() for x in points[E]]})
+
+    return replicates, means, drawn
+
+
+def test_replicates_are_fitted_as_runs_and_the_noise_is_their_scatter():
+    replicates, means, drawn = _noisy_rebound(seed=0)
+    kw = dict(initial_design=N_POINTS, tolerance=E_TOL, max_runs=N_POINTS, seed=0)   # one fit on 12 points
+    res = adaptive_design(replicates, E_SPACE, {"rebound_height_mm": H_TARGET_MM}, **kw)
+    assert res.n_runs == N_POINTS and res.n_replicate_runs == N_POINTS * N_REPLICATES
+    assert res.models["rebound_height_mm"].n_samples_ == N_POINTS * N_REPLICATES   # every run, not the means
+    assert list(res.runs["n_replicates"]) == [N_REPLICATES] * N_POINTS
+    assert list(res.replicates["run"]) == list(np.repeat(np.arange(1, N_POINTS + 1), N_REPLICATES))
+    for _, row in res.runs.iterrows():                           # a point's response: the mean of its runs
+        assert row["rebound_height_mm"] == pytest.approx(drawn[row[E]].mean(), rel=1e-12)
+    # the fitted white noise is the variance of one run: within a factor 2 of the true one
+    # (NOISE_SD_MM^2) and of the pooled replicate variance (48 degrees of freedom here)
+    pooled = float(np.mean([np.var(v, ddof=1) for v in drawn.values()]))
+    noise_var = res.history[-1]["noise_sd"]["rebound_height_mm"] ** 2
+    assert 0.5 < noise_var / NOISE_SD_MM**2 < 2.0 and 0.5 < noise_var / pooled < 2.0
+    # fitted to the means of the same runs instead, the noise is about 1/5 of it: not the scatter
+    on_means = adaptive_design(means, E_SPACE, {"rebound_height_mm": H_TARGET_MM}, **kw)
+    assert on_means.n_replicate_runs == N_POINTS and list(on_means.runs["n_replicates"]) == [1] * N_POINTS
+    noise_var_means = on_means.history[-1]["noise_sd"]["rebound_height_mm"] ** 2
+    assert noise_var_means / NOISE_SD_MM**2 < 0.5
+    d = res.to_dict()
+    assert d["n_replicate_runs"] == len(d["replicates"]) == N_POINTS * N_REPLICATES
+
+
+def test_replicated_design_locates_the_noisy_target():
+    replicates, _, _ = _noisy_rebound(seed=1)
+    res = adaptive_design(replicates, E_SPACE, {"rebound_height_mm": H_TARGET_MM}, tolerance=0.005, max_runs=12,
+                          seed=0)
+    assert res.solution is not None and abs(res.solution[E] - E_TRUE) <= 0.005
+    assert res.n_replicate_runs == res.n_runs * N_REPLICATES
+
+
+@pytest.mark.parametrize("point", [[0, 0, 2], [0, 1, 3], [0.5, 1, 2], ["a", 1, 2]])
+def test_a_bad_point_column_is_named(point):
+    def bad(points):
+        return pd.DataFrame({"point": point, "rebound_height_mm": [9.0, 9.1, 9.2]})
+
+    with pytest.raises(DataError, match=r"returned a 'point' column .* the row \(0 to 2\) of its point"):
+        adaptive_design(bad, E_SPACE, {"rebound_height_mm": H_TARGET_MM}, tolerance=E_TOL, max_runs=5, seed=0)

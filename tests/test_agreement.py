@@ -1,4 +1,4 @@
-"""Cross-engine agreement: the built-in Numba engine against LIGGGHTS 3.8 (issue 5, item 5).
+"""Cross-engine agreement: the built-in Numba engine against LIGGGHTS 3.8.
 
 Every test runs the same virtual test with the same parameters (the rice-straw defaults) on
 both engines.  The numbers quoted in comments are from ``python bench/agreement.py`` on
@@ -226,7 +226,10 @@ def test_side_plate_angle_of_repose_within_the_seed_spread():
 
 
 CYL = {"n_straws": 400, "n_spheres": 3, "tube_inner_diameter_mm": 80.0, "tube_height_mm": 40.0,
-       "lift_speed_m_s": 0.1, "fill_max_s": 0.4, "settle_max_s": 0.4, "seed": 2}
+       "lift_speed_m_s": 0.1, "fill_max_s": 0.4, "settle_max_s": 0.4, "seed": 2,
+       # the 34 mm fill is lower than the cone a 46 deg angle needs on this disc, so these heaps
+       # can keep a flat top (docs/validation.md 4.5): compared between engines as they are
+       "min_apex_ratio": 0.0}
 
 
 @needs_liggghts

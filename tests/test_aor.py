@@ -23,7 +23,10 @@ from doe_straw.aor import (
     angle_from_positions,
     angle_from_positions_slope,
     angle_from_silhouettes,
+    angle_from_slope_strips,
+    angle_from_views,
     render_side_view,
+    require_cone,
 )
 from doe_straw.cli import aor as cli_aor
 from doe_straw.errors import ConfigError, DataError
@@ -345,6 +348,203 @@ def test_slope_from_positions():
     res2 = angle_from_positions_slope(c, r, flow_direction=(0.0, -1.0, 0.0),
                                       lateral_range_m=(0.01, 0.03))
     assert res2.angle_deg == pytest.approx(30.0, abs=2.0)
+
+
+# --------------------------------------------------------------------------------------------
+# many views round the pile: standard deviation, standard error, and the cone check
+# --------------------------------------------------------------------------------------------
+def elliptic_cone(ax_deg, ay_deg, *, half_x_m=0.05, n=15000, mean_radius_m=1e-3, seed=0):
+    """Random spheres filling ``z <= H - sqrt((kx x)^2 + (ky y)^2)``, kx = tan(ax), ky = tan(ay).
+
+    Its silhouette seen with the image's horizontal along e = (cos f, sin f) has straight
+    flanks of slope ``1 / |M^-1 e|`` with M = diag(kx, ky) (the lowest point of the cone
+    surface over the line e . p = u is at |M p| = |u| / |M^-1 e|), so the flank facing f has
+    ``tan(angle) = 1 / sqrt(cos^2 f / kx^2 + sin^2 f / ky^2)``.  Each sphere is lifted by
+    its radius, as in sphere_cone.
+    """
+    rng = np.random.default_rng(seed)
+    kx, ky = math.tan(math.radians(ax_deg)), math.tan(math.radians(ay_deg))
+    h = half_x_m * kx
+    parts, have = [], 0
+    while have < n:
+        p = rng.uniform([-h / kx, -h / ky, 0.0], [h / kx, h / ky, h], size=(4 * n, 3))
+        p = p[p[:, 2] <= h - np.hypot(kx * p[:, 0], ky * p[:, 1])]
+        parts.append(p)
+        have += len(p)
+    centres = np.concatenate(parts)[:n]
+    radii = rng.uniform(0.8, 1.2, n) * mean_radius_m
+    centres[:, 2] += radii
+    return centres, radii, kx, ky
+
+
+def truncated_cone(angle_deg, top_radius_m, *, base_radius_m=0.05, n=12000, mean_radius_m=1e-3, seed=3):
+    """Random spheres filling a cone of ``angle_deg`` cut flat at the height where its radius is
+    ``top_radius_m`` (a "mesa"), each lifted by its radius."""
+    rng = np.random.default_rng(seed)
+    t = math.tan(math.radians(angle_deg))
+    h = (base_radius_m - top_radius_m) * t
+    parts, have = [], 0
+    while have < n:
+        p = rng.uniform([-base_radius_m, -base_radius_m, 0.0], [base_radius_m, base_radius_m, h],
+                        size=(4 * n, 3))
+        p = p[p[:, 2] <= (base_radius_m - np.hypot(p[:, 0], p[:, 1])) * t]
+        parts.append(p)
+        have += len(p)
+    centres = np.concatenate(parts)[:n]
+    radii = rng.uniform(0.8, 1.2, n) * mean_radius_m
+    centres[:, 2] += radii
+    return centres, radii
+
+
+def test_views_give_two_flanks_per_view_and_a_standard_error(sphere_pile):
+    centres, radii = sphere_pile
+    res = angle_from_views(centres, radii, n_views=8)
+    # 8 views at k x 22.5 deg: 16 flanks facing every multiple of 22.5 deg
+    assert res.n_flanks == 16 == len(res.profiles)
+    assert sorted(res.directional_deg) == pytest.approx([k * 22.5 for k in range(16)])
+    # reference: the 35 deg cone the centres were drawn in, as for the two views
+    assert res.angle_deg == pytest.approx(35.0, abs=1.5)
+    assert res.std_deg == pytest.approx(np.std(list(res.directional_deg.values()), ddof=1))
+    assert math.isfinite(res.se_deg) and res.se_deg > 0.0
+    assert 1.0 <= res.n_effective <= 16.0
+    assert res.se_deg == pytest.approx(res.std_deg / math.sqrt(res.n_effective))
+    # correlated flanks never make the error smaller than for independent ones
+    assert res.se_deg >= res.std_deg / math.sqrt(16) - 1e-12
+    # an odd number of views: the flanks face 90 + j x 60 deg
+    odd = angle_from_views(centres, radii, n_views=3)
+    assert odd.n_flanks == 6
+    assert sorted(odd.directional_deg) == pytest.approx(sorted((90.0 + j * 60.0) % 360.0 for j in range(6)))
+    # two views are the two perpendicular views of angle_from_silhouettes
+    two = angle_from_views(centres, radii, n_views=2)
+    assert two.directional_deg == angle_from_silhouettes(centres, radii).directional_deg
+
+
+def test_views_sd_and_correlation_on_an_elliptic_cone():
+    centres, radii, kx, ky = elliptic_cone(30.0, 40.0)
+    res = angle_from_views(centres, radii, n_views=8)
+    # reference: the closed-form flank angle of the elliptic cone (see elliptic_cone)
+    expected = {f: math.degrees(math.atan(1.0 / math.sqrt(math.cos(math.radians(f)) ** 2 / kx**2
+                                                           + math.sin(math.radians(f)) ** 2 / ky**2)))
+                for f in res.directional_deg}
+    for f, a in res.directional_deg.items():
+        assert a == pytest.approx(expected[f], abs=1.5)  # sampling noise of a loose random pile
+    exp = np.array(list(expected.values()))
+    # the flanks range from 30 to 40 deg: their SD is the closed-form 3.62 deg; the random
+    # spheres add about 0.5 deg of noise per flank, which adds in quadrature (< 0.05 deg)
+    assert exp.std(ddof=1) == pytest.approx(3.62, abs=0.01)
+    assert res.std_deg == pytest.approx(exp.std(ddof=1), abs=0.3)
+    assert res.angle_deg == pytest.approx(exp.mean(), abs=0.75)
+    # the angle varies nearly as a0 + a2 cos(2 f): its circular autocorrelation at a lag of k
+    # flanks (22.5 deg) is cos(45 k deg), positive at lag 1 (0.707) and zero at lag 2, so
+    # n_eff = 16 / (1 + 2 cos 45 deg) = 6.63 and the standard error is SD / sqrt(6.63)
+    assert res.n_effective == pytest.approx(16 / (1 + math.sqrt(2)), abs=0.6)
+    assert res.se_deg > 1.4 * res.std_deg / math.sqrt(16)
+
+
+@pytest.mark.parametrize("n_views", [0, 181, 2.5, True, "8"])
+def test_views_bad_n_views(sphere_pile, n_views):
+    centres, radii = sphere_pile
+    with pytest.raises(ConfigError, match=r"'n_views' parameter of angle_from_views must be an int in \[1, 180\]"):
+        angle_from_views(centres, radii, n_views=n_views)
+
+
+def test_a_cone_passes_the_cone_check(sphere_pile):
+    from doe_straw.virtual.repose import MIN_APEX_RATIO, LiftingCylinderTest
+
+    centres, radii = sphere_pile
+    for method in ("views", "silhouettes", "slabs"):
+        res = LiftingCylinderTest.measure_pile(centres, radii, 0.05, {"profile_method": method})
+        # reference: a sharp cone reaches the apex of its own flank lines (ratio 1); the few
+        # spheres near the tip of a random fill leave it a little lower
+        assert res.apex_ratio == pytest.approx(1.0, abs=0.05)
+        assert res.apex_ratio > MIN_APEX_RATIO
+        # the cone through the flanks: apex 50 mm x tan 35 deg = 35 mm, base 100 mm, both
+        # raised by the sphere envelope (about 2 radii, 2 mm)
+        assert res.cone_apex_height_m == pytest.approx(0.05 * math.tan(math.radians(35.0)) + 2e-3, abs=2e-3)
+        assert res.cone_base_diameter_m == pytest.approx(0.1, abs=0.01)
+    require_cone(res, 0.9, test_name="lifting-cylinder")  # no error
+
+
+def test_a_mesa_is_refused_with_its_numbers():
+    from doe_straw.virtual.repose import LiftingCylinderTest
+
+    # a 35 deg cone on a 50 mm radius cut flat at 20 mm radius: a plateau 40 mm across on a
+    # 100 mm base, flanks still straight at 35 deg
+    centres, radii = truncated_cone(35.0, 0.02)
+    res = LiftingCylinderTest.measure_pile(centres, radii, 0.05, {"min_apex_ratio": 0.0})
+    assert res.angle_deg == pytest.approx(35.0, abs=1.5)
+    # reference: a truncated cone's top over its cone's apex is 1 - r_top / R = 0.6; the
+    # sphere envelope (about 2 mm) raises both heights, +0.03
+    assert res.apex_ratio == pytest.approx(0.6 + 0.03, abs=0.03)
+    height_mm = f"{res.apex_height_m * 1e3:.1f} mm"
+    base_mm = f"base {res.cone_base_diameter_m * 1e3:.1f} mm"
+    for method in ("views", "silhouettes", "slabs"):
+        with pytest.raises(DataError) as err:
+            LiftingCylinderTest.measure_pile(centres, radii, 0.05, {"profile_method": method})
+        msg = str(err.value)
+        assert "lifting-cylinder" in msg and "not a cone" in msg and "min_apex_ratio" in msg
+        assert height_mm in msg and "base " in msg and " mm across" in msg
+    with pytest.raises(DataError, match=base_mm):
+        LiftingCylinderTest.measure_pile(centres, radii, 0.05, {})
+    # the check is an option: lowered below the ratio, the mesa is measured
+    assert LiftingCylinderTest.measure_pile(centres, radii, 0.05, {"min_apex_ratio": 0.5}).angle_deg \
+        == pytest.approx(res.angle_deg)
+
+
+@pytest.mark.parametrize("limit", [-0.1, 1.5, "high", None])
+def test_require_cone_bad_limit(sphere_pile, limit):
+    res = angle_from_views(*sphere_pile, n_views=2)
+    with pytest.raises(ConfigError, match="'min_apex_ratio' parameter.*in \\[0, 1\\]"):
+        require_cone(res, limit, test_name="lifting-cylinder")
+
+
+def test_measure_pile_refuses_bad_options(sphere_pile):
+    from doe_straw.virtual.repose import LiftingCylinderTest
+
+    with pytest.raises(ConfigError, match="n_views.*lifting-cylinder.*>= 1"):
+        LiftingCylinderTest.measure_pile(*sphere_pile, 0.05, {"n_views": 0})
+    with pytest.raises(ConfigError, match="profile_method.*choose one of"):
+        LiftingCylinderTest.measure_pile(*sphere_pile, 0.05, {"profile_method": "photo"})
+
+
+def _strip_slope(angles_deg, *, width_m=0.04, length_m=0.1, n_per_strip=12000, seed=7):
+    """Spheres filling a ramp ``z <= (length - x) tan(a_k)`` in strip k of equal width across y."""
+    rng = np.random.default_rng(seed)
+    k = len(angles_deg)
+    parts = []
+    for j, a in enumerate(angles_deg):
+        t = math.tan(math.radians(a))
+        y0 = -width_m / 2 + j * width_m / k
+        p = rng.uniform([0.0, y0, 0.0], [length_m, y0 + width_m / k, length_m * t], size=(8 * n_per_strip, 3))
+        parts.append(p[p[:, 2] <= (length_m - p[:, 0]) * t][:n_per_strip])
+    c = np.concatenate(parts)
+    r = np.full(len(c), 1e-3)
+    c[:, 2] += r
+    return c, r
+
+
+def test_slope_strips_recover_each_strip_and_their_spread():
+    angles = [26.0, 30.0, 34.0, 38.0]
+    c, r = _strip_slope(angles)
+    res = angle_from_slope_strips(c, r, lateral_range_m=(-0.02, 0.02), n_strips=4)
+    assert res.n_strips == 4 and len(res.strip_deg) == 4
+    assert res.lateral_edges_m == pytest.approx([-0.02, -0.01, 0.0, 0.01, 0.02])
+    # reference: the ramp angles the strips were drawn with (closed-form geometry)
+    for got, want in zip(res.strip_deg, angles):
+        assert got == pytest.approx(want, abs=1.5)
+    assert res.angle_deg == pytest.approx(np.mean(angles), abs=1.0)
+    # SD of 26, 30, 34, 38 deg: 4 sqrt(5/3) = 5.16 deg
+    assert res.std_deg == pytest.approx(4.0 * math.sqrt(5.0 / 3.0), abs=0.8)
+    assert res.se_deg == pytest.approx(res.std_deg / 2.0)
+    one = angle_from_slope_strips(c, r, lateral_range_m=(-0.02, 0.02), n_strips=1)
+    assert one.n_strips == 1 and math.isnan(one.std_deg) and math.isnan(one.se_deg)
+    # a strip beyond the material names itself: strips 55 mm wide from -20 mm, the second empty
+    with pytest.raises(DataError, match=r"Strip 2 of 4 \(lateral coordinate 35 to 90 mm\)"):
+        angle_from_slope_strips(c, r, lateral_range_m=(-0.02, 0.2), n_strips=4)
+    with pytest.raises(ConfigError, match="'n_strips' parameter.*int >= 1. Got 0"):
+        angle_from_slope_strips(c, r, lateral_range_m=(-0.02, 0.02), n_strips=0)
+    with pytest.raises(ConfigError, match="'lateral_range_m' parameter"):
+        angle_from_slope_strips(c, r, lateral_range_m=(0.02, -0.02))
 
 
 # --------------------------------------------------------------------------------------------

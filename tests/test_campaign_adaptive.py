@@ -1,10 +1,12 @@
 """Adaptive campaign steps (``design: {type: adaptive, ...}``) on the mock backend.
 
 The two-factor lifting-cylinder step mu_2 (mu_2 and mu'_2 from one angle of repose) of
-``examples/rice_straw_adaptive_mock.yaml`` runs a 5-point Latin hypercube and then the runs a
-Gaussian process asks for until the target contour is located within the tolerance; it needs
-fewer DEM runs than the 13-run CCD of ``examples/rice_straw_mock.yaml`` and lands on the
-true level set (found here by root-finding on the mock's own response).  Resume: an
+``examples/rice_straw_adaptive_mock.yaml`` runs a 5-point Latin hypercube and then the points a
+Gaussian process asks for until the target contour is located within the tolerance, each
+point on 3 seeds (the default repeats of a pile's random fill) and the process fitted to
+every one of those runs; it needs fewer points and DEM runs than the 13-point CCD of
+``examples/rice_straw_mock.yaml`` (on 3 seeds too) and lands on the true level set (found
+here by root-finding on the mock's own response).  Resume: an
 interrupted adaptive step replays its design from the store and goes on, no run is made
 twice, and the result is that of an uninterrupted run.  And the validation of the new keys.
 
@@ -33,6 +35,7 @@ from scipy import optimize
 
 from backends.mock import MockBackend
 from doe_straw.campaign import CampaignConfigError, campaign_status, load_campaign, parse_campaign, run_campaign
+from doe_straw.campaign.config import RANDOM_FILL_REPEATS
 from doe_straw.campaign.runner import EXTRA_BACKENDS
 from doe_straw.campaign.store import Store
 
@@ -120,7 +123,9 @@ def test_adaptive_mu_2_needs_fewer_runs_than_the_ccd_and_lands_on_the_level_set(
     campaign, store, status, lines = example
     assert all(s["state"] == "complete" for s in status["steps"].values()), status
     ccd = load_campaign(CCD_EXAMPLE).step("mu_2")
-    assert ccd.design["type"] == "ccd" and ccd.planned_design_runs == 13
+    reps = campaign.step("mu_2").repeats
+    assert reps == ccd.repeats == RANDOM_FILL_REPEATS == 3     # both piles: each point on 3 seeds by default
+    assert ccd.design["type"] == "ccd" and len(ccd.design_table) == 13 and ccd.planned_design_runs == 13 * reps
 
     s = status["steps"]["mu_2"]
     r = s["result"]
@@ -128,13 +133,16 @@ def test_adaptive_mu_2_needs_fewer_runs_than_the_ccd_and_lands_on_the_level_set(
     assert d["type"] == "adaptive" and d["initial"]["type"] == "lhs" and d["n_initial"] == 5
     assert a["converged"] and a["stop_reason"].startswith("the target is located within the tolerance")
     assert a["n_initial"] == 5 and a["n_runs"] == a["n_initial"] + a["n_adaptive"] == d["n_points"]
-    n_design = d["n_distinct_runs"]
-    assert n_design == a["n_runs"] < 13                         # fewer DEM runs than the CCD
+    n_points, n_design = a["n_runs"], d["n_distinct_runs"]
+    assert n_design == n_points * reps == a["n_replicate_runs"] == len(a["replicates"])
+    assert n_points < 13 and n_design < ccd.planned_design_runs   # fewer points and DEM runs than the CCD
     assert a["tolerance"] == TOL
-    # every proposed point is a normal run in the store, linked to the step, counted by status
+    # every proposed point is reps normal runs in the store, linked to the step, counted by status
     keys = [row["run_key"] for row in d["rows"]]
-    assert len(set(keys)) == n_design and [row["point"] for row in d["rows"]] == list(range(1, n_design + 1))
-    assert [row["source"] for row in d["rows"]] == ["initial"] * 5 + ["adaptive"] * (n_design - 5)
+    assert len(set(keys)) == n_design
+    assert [(row["point"], row["repeat"]) for row in d["rows"]] == [
+        (pt, rp) for pt in range(1, n_points + 1) for rp in range(reps)]
+    assert [row["source"] for row in d["rows"]] == ["initial"] * 5 * reps + ["adaptive"] * (n_design - 5 * reps)
     with Store(store) as st:
         runs = st.get_runs(keys)
         links = st.step_links(campaign.name, "mu_2")
@@ -159,8 +167,15 @@ def test_adaptive_mu_2_needs_fewer_runs_than_the_ccd_and_lands_on_the_level_set(
     assert pts[MU].min() <= 0.36 and pts[MU].max() >= 0.44   # spans the mu_2 range
     for _, p in pts.iloc[:: max(1, len(pts) // 6)].iterrows():
         assert abs(p[MUR] - true_mur(p[MU], base)) <= TOL[MUR], p.to_dict()
-    # the fit is the final GP; verification ran with the calibrated values as for any step
+    # the fit is the final GP, fitted to every replicate run (not to the means of the points);
+    # verification ran with the calibrated values as for any step
     assert r["fit"]["angle_of_repose_deg"]["model"] == "gp" and r["fit_runs"]["angle_of_repose_deg"] == n_design
+    idx = "angle_of_repose_deg"
+    assert [(x["run"], x[idx]) for x in a["replicates"]] == [
+        (row["point"], runs[row["run_key"]]["indices"][idx]) for row in d["rows"]]
+    for pt in a["runs"]:                                        # a point's response: the mean of its runs
+        vals = [runs[row["run_key"]]["indices"][idx] for row in d["rows"] if row["point"] == pt["run"]]
+        assert pt["n_replicates"] == reps and pt[idx] == pytest.approx(np.mean(vals), rel=1e-12)
     assert r["surrogate"]["name"] == "gp"
     st_ = r["verification"]["compare"]["angle_of_repose_deg"]["stats"]
     assert st_["n"] == 3 and st_["equivalent"] is True
@@ -189,8 +204,10 @@ def test_running_a_completed_adaptive_campaign_again_adds_no_run(example, capsys
 
 
 def test_status_before_the_run_counts_the_initial_design(tmp_path):
-    st = campaign_status(load_campaign(ADAPTIVE_EXAMPLE), store_path=tmp_path / "none.sqlite")
-    assert st["steps"]["mu_2"]["runs_total"] == 5 + 3          # initial design + verification; more to come
+    campaign = load_campaign(ADAPTIVE_EXAMPLE)
+    st = campaign_status(campaign, store_path=tmp_path / "none.sqlite")
+    # the initial design's 5 points on 3 seeds + verification; more to come
+    assert campaign.step("mu_2").repeats == 3 and st["steps"]["mu_2"]["runs_total"] == 5 * 3 + 3
 
 
 # --- resume -----------------------------------------------------------------------------------------------
@@ -237,15 +254,15 @@ def uninterrupted(tmp_path_factory):
     return status, list(INTERRUPT["made"])
 
 
-@pytest.mark.parametrize("after", [3, 6])      # in the initial design; in the adaptive runs
+@pytest.mark.parametrize("after", [3, 16])     # in the initial design (5 x 3 runs); in the adaptive runs
 def test_resume_after_interruption_continues_without_repeating_runs(tmp_path, uninterrupted, after):
     full, made_full = uninterrupted
     r_full = full["steps"]["mu_2"]["result"]
     n_full = r_full["design"]["n_distinct_runs"]
-    assert 5 < n_full and after < n_full and len(made_full) == n_full + 3
-
     cfg = _one_step(tmp_path, "interrupted")
     campaign = load_campaign(cfg)
+    reps = campaign.step("mu_2").repeats
+    assert reps == 3 and 5 * reps < n_full and after < n_full and len(made_full) == n_full + 3
     INTERRUPT.update(after=after, made=[])
     with pytest.raises(Interrupted):
         run_campaign(campaign, progress=False)
@@ -254,8 +271,9 @@ def test_resume_after_interruption_continues_without_repeating_runs(tmp_path, un
     mid = campaign_status(campaign)["steps"]["mu_2"]
     assert mid["state"] == "running" and mid["runs_done"] == after
     assert mid["runs_by_state"]["complete"] == after and mid["runs_by_state"]["running"] == 0
-    # the design runs planned so far (the initial design; then up to the interrupted run) + verification
-    assert mid["runs_total"] == (5 if after < 5 else after + 1) + 3
+    # the design runs planned so far (the initial design; then up to the point of the interrupted
+    # run, all its repeats) + verification
+    assert mid["runs_total"] == reps * max(5, after // reps + 1) + 3
 
     INTERRUPT.update(after=None, made=[])
     status = run_campaign(campaign, progress=False)
@@ -349,7 +367,7 @@ def test_the_good_file_and_the_example_validate():
                              "tolerance": TOL, "max_runs": 12, "batch_size": 1, "seed": 0,
                              "acquisition": "auto", "locate": "auto", "confidence": 0.95}
     assert step.surrogate == "gp" and "random_state" not in step.surrogate_options
-    assert step.planned_design_runs == 5 and len(step.design_table) == 5
+    assert step.planned_design_runs == 5 * 3 and len(step.design_table) == 5     # 5 points on 3 seeds each
     ex = load_campaign(ADAPTIVE_EXAMPLE).step("mu_2")
     assert ex.adaptive["tolerance"] == TOL and ex.adaptive["max_runs"] == 12
     # defaults: one tolerance for every factor; the corners and the centre as initial design
@@ -414,7 +432,9 @@ def test_the_good_file_and_the_example_validate():
      "(or left out); got 'quadratic'"),
     ("    design: {type: adaptive, tolerance: 0.001}\n    surrogate: {name: gp, options: {random_state: 1}}\n",
      "steps[0].surrogate.options.random_state", "seeded by design.seed; remove random_state"),
-    ("    design: {type: adaptive, tolerance: 0.001}\n    min_runs: 30\n", "steps[0].min_runs",
+    ("    design: {type: adaptive, tolerance: 0.001}\n    min_runs: 70\n", "steps[0].min_runs",
+     "70 is not accepted: the gp fit needs at least 2 runs and the design has up to 60; accepted: 2 to 60"),
+    ("    design: {type: adaptive, tolerance: 0.001}\n    repeats: 1\n    min_runs: 30\n", "steps[0].min_runs",
      "30 is not accepted: the gp fit needs at least 2 runs and the design has up to 20; accepted: 2 to 20"),
 ])
 def test_config_errors_of_adaptive_designs(text, path, message):

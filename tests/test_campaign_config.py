@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from doe_straw.campaign import CampaignConfigError, load_campaign, parse_campaign
-from doe_straw.campaign.config import FromStep
+from doe_straw.campaign.config import RANDOM_FILL_REPEATS, FromStep
 from doe_straw.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -87,7 +87,10 @@ def test_good_file_resolves(tmp_path):
     assert e_s.targets[0].value == 9.17 and "release_height_mm=70" in e_s.targets[0].source
     assert e_s.verification.compare[0].measured == [5.33, 9.17, 12.96]
     assert e_s.planned_design_runs == 5 and e_s.planned_verification_runs == 9   # 3 heights x 3 seeded repeats
-    assert len(mu_2.design_table) == 13 and mu_2.seeded and mu_2.planned_design_runs == 13
+    # the pile has a random fill: each design point runs on RANDOM_FILL_REPEATS seeds by default
+    assert not e_s.random_fill and e_s.repeats == 1 and not e_s.repeats_given
+    assert mu_2.random_fill and mu_2.repeats == RANDOM_FILL_REPEATS == 3 and not mu_2.repeats_given
+    assert len(mu_2.design_table) == 13 and mu_2.seeded and mu_2.planned_design_runs == 13 * 3
     assert mu_2.targets[0].value == pytest.approx((34.17 + 33.35 + 32.92) / 3)
     assert mu_2.fixed == {"straw-steel.restitution": FromStep("e_s"), "straw-steel.static_friction": 0.37}
     assert mu_2.min_runs == 7 and mu_2.n_terms == 6 and e_s.min_runs == 4
@@ -395,20 +398,95 @@ def test_every_design_type(tmp_path, design, surrogate, n_runs):
     path.write_text(text)
     step = load_campaign(path).steps[0]
     assert len(step.design_table) == n_runs
-    assert step.planned_design_runs == n_runs          # a seeded test: replicates are distinct runs
+    # a seeded random fill: every point and repeat is a distinct run, 3 repeats by default
+    assert step.repeats == RANDOM_FILL_REPEATS
+    assert step.planned_design_runs == n_runs * RANDOM_FILL_REPEATS
 
 
 def test_design_too_small_for_the_surrogate(tmp_path):
-    p = one(textwrap_three_factor("{type: pb}", "linear"), tmp_path)
+    p = one(textwrap_three_factor("{type: pb}", "linear", "    repeats: 1\n"), tmp_path)
     assert p.path == "steps[0].design"
     assert "gives 4 distinct run(s); a linear surrogate in 3 factor(s) has 4 terms and needs at least 5" in p.message
+    # replicates give the residual its degrees of freedom: 4 points x 3 seeds fit 4 terms
+    path = tmp_path / "ok.yaml"
+    path.write_text(textwrap_three_factor("{type: pb}", "linear"))
+    step = load_campaign(path).steps[0]
+    assert step.planned_design_runs == 12 and step.min_fit_runs == 5
 
 
-def textwrap_three_factor(design: str, surrogate: str) -> str:
+def test_repeats_add_runs_not_points(tmp_path):
+    text = (textwrap_three_factor("{type: factorial, levels: 2}", "quadratic")
+            .replace("      straw-straw.restitution: [0.2, 0.4]\n", ""))
+    p = one(text, tmp_path)
+    assert p.path == "steps[0].design"
+    assert p.message == ("the design has 4 distinct point(s); a quadratic surrogate in 2 factor(s) has 6 terms and "
+                         "needs at least 6 distinct points (repeats: 3 add replicate runs at the same points, not "
+                         "points); add levels or points")
+
+
+def textwrap_three_factor(design: str, surrogate: str, extra: str = "") -> str:
     return (
         "name: designs\nbackend: mock\nsteps:\n  - name: s\n    test: lifting-cylinder\n"
         "    options: {n_straws: 200}\n    factors:\n"
         "      straw-straw.static_friction: [0.35, 0.45]\n      straw-straw.rolling_friction: [0.06, 0.08]\n"
         "      straw-straw.restitution: [0.2, 0.4]\n"
         f"    design: {design}\n    surrogate: {surrogate}\n"
-        "    targets: [{index: angle_of_repose_deg, value: 33.5}]\n")
+        "    targets: [{index: angle_of_repose_deg, value: 33.5}]\n" + extra)
+
+
+# --- repeats ------------------------------------------------------------------------------------------
+SIDE_PLATE_STEP = """\
+  - name: mu_side
+    test: side-plate
+    factors:
+      straw-straw.static_friction: [0.35, 0.45]
+    design: {type: sweep, levels: 5}
+    targets: [{index: angle_of_repose_deg, value: 33.5}]
+"""
+
+
+def test_default_repeats_replicate_the_random_fills_only(tmp_path):
+    from doe_straw.campaign.config import DEFAULT_REPEATS, default_repeats
+
+    path = tmp_path / "c.yaml"
+    path.write_text(GOOD + SIDE_PLATE_STEP)
+    e_s, mu_2, side = load_campaign(path).steps
+    assert (default_repeats(True), default_repeats(False)) == (RANDOM_FILL_REPEATS, DEFAULT_REPEATS) == (3, 1)
+    # drop: placed bodies only; one run per point; verification repeats are their own key
+    assert (e_s.seeded, e_s.random_fill, e_s.repeats) == (True, False, 1)
+    assert e_s.planned_design_runs == 5 and e_s.verification.repeats == 3 and e_s.planned_verification_runs == 9
+    # lifting-cylinder and side-plate: a seeded random fill, each point on 3 seeds
+    assert (mu_2.random_fill, mu_2.repeats, mu_2.planned_design_runs) == (True, 3, 39)
+    assert (side.random_fill, side.repeats, side.planned_design_runs) == (True, 3, 15)
+
+
+@pytest.mark.parametrize("repeats, n_mu_2, n_e_s", [(1, 13, 5), (2, 26, 10), (5, 65, 25)])
+def test_an_explicit_repeats_is_honoured(tmp_path, repeats, n_mu_2, n_e_s):
+    text = GOOD.replace("    fixed:\n", f"    repeats: {repeats}\n    fixed:\n", 1)
+    text = text.replace("    verification:\n", f"    repeats: {repeats}\n    verification:\n", 1)
+    path = tmp_path / "c.yaml"
+    path.write_text(text)
+    e_s, mu_2 = load_campaign(path).steps
+    assert mu_2.repeats_given and mu_2.repeats == repeats and mu_2.planned_design_runs == n_mu_2
+    assert e_s.repeats_given and e_s.repeats == repeats and e_s.planned_design_runs == n_e_s
+    assert e_s.planned_verification_runs == 9      # verification.repeats, not the step's repeats
+
+
+@pytest.mark.parametrize("value, message", [
+    ("0", "must be an integer >= 1; got an integer 0"),
+    ("three", "must be an integer >= 1; got a string 'three'"),
+    ("1.5", "must be an integer >= 1; got a number 1.5"),
+])
+def test_bad_repeats_name_the_key_the_value_and_what_is_accepted(tmp_path, value, message):
+    text = GOOD.replace("    fixed:\n", f"    repeats: {value}\n    fixed:\n", 1)
+    p = one(text, tmp_path)
+    assert p.path == "steps[1].repeats" and p.line == line_of(text, f"repeats: {value}") and p.message == message
+
+
+def test_repeats_of_a_verification_only_step_is_an_error(tmp_path):
+    text = GOOD + ("  - name: v\n    test: side-plate\n    repeats: 3\n    verification:\n      repeats: 2\n"
+                   "      compare:\n        - {index: angle_of_repose_deg, value: [33.4, 33.5]}\n")
+    p = one(text, tmp_path)
+    assert p.path == "steps[2].repeats"
+    assert p.message == ("'repeats' sets the runs per design point of a calibration step, and this step has no "
+                         "'factors'; got 3: set the runs per case with verification.repeats, or give 'factors'")

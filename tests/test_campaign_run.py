@@ -161,9 +161,12 @@ def test_mock_campaign_end_to_end(tmp_path, capsys):
         assert st["runs_done"] == st["runs_total"] > 0
     # e_s: 5 levels + 3 heights (3 repeats of a deterministic test are one stored run each)
     assert steps["e_s"]["runs_total"] == 5 + 9   # 3 heights x 3 seeded repeats
-    # CCD: 13 seeded runs (5 real centre replicates) + 3 seeded verification repeats
-    assert steps["mu_2"]["runs_total"] == 13 + 3
+    # CCD of a pile (random fill): 13 points on 3 seeds each by default (the 5 centre points
+    # are 15 real replicates) + 3 seeded verification repeats
+    assert steps["mu_2"]["runs_total"] == 13 * 3 + 3
     mu2 = steps["mu_2"]["result"]
+    assert mu2["repeats"] == 3 and mu2["design"]["n_distinct_runs"] == 39 and steps["e_s"]["result"]["repeats"] == 1
+    assert mu2["fit_runs"]["angle_of_repose_deg"] == 39
     inv = mu2["inversion"]
     assert inv["unique"] is False and inv["rule"] == "closest_to_centre"
     assert "curve" in inv["explanation"] and len(inv["level_set"]) > 10
@@ -205,7 +208,7 @@ def test_status_before_any_run(tmp_path):
     assert st["steps"]["e_s"] == {"state": "waiting", "runs_done": 0, "runs_total": 14,
                                   "runs_by_state": {"waiting": 14, "running": 0, "complete": 0, "failed": 0},
                                   "config_changed": False, "result": None}
-    assert st["steps"]["mu_2"]["runs_total"] == 16
+    assert st["steps"]["mu_2"]["runs_total"] == 13 * 3 + 3     # 13 CCD points on 3 seeds + 3 verification
 
 
 # --- resume after SIGKILL ---------------------------------------------------------------------------
@@ -481,7 +484,7 @@ def test_dask_local_cluster_gives_the_same_store_as_the_pool(tmp_path):
                     "--no-progress"]) == 0
     pool_runs, pool_steps = _comparable(pool_db, "dask-test")
     dask_runs, dask_steps = _comparable(dask_db, "dask-test")
-    # 5 levels + 3 heights; 13 seeded CCD runs + 3 seeded verification repeats
-    assert sorted(pool_runs) == sorted(dask_runs) and len(pool_runs) == 5 + 3 + 13 + 3
+    # 5 levels + 3 heights; 13 CCD points on 3 seeds (a pile's default repeats) + 3 seeded verification repeats
+    assert sorted(pool_runs) == sorted(dask_runs) and len(pool_runs) == 5 + 3 + 13 * 3 + 3
     assert pool_runs == dask_runs
     assert pool_steps == dask_steps and pool_steps["mu_2"][0] == "complete"

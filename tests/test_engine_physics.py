@@ -1,4 +1,4 @@
-"""Physics tests of the Numba engine against closed-form answers (issue 3 item 7).
+"""Physics tests of the Numba engine against closed-form answers.
 
 Materials from BRIEF §1: straw nu 0.4, rho 196 kg/m^3, G 1e6 Pa; Q235 steel nu 0.3,
 rho 7865 kg/m^3, G 7.9e10 Pa.  Scenes are small (1-20 spheres) so the whole file runs in
@@ -110,7 +110,7 @@ def test_straw_landing_flat_rebounds_with_input_restitution():
     sc = _scene([straw], [Body("straw", (0, 0, R + 1e-5), velocity_m_s=(0, 0, -v))], [FLOOR],
                 [Stage("drop", 2e-3)], gravity=(0, 0, 0), rayleigh_fraction=0.02)
     res = NumbaBackend().run(sc)
-    # issue 3 item 3: the body (all 5 spheres touching at once) rebounds with the input e
+    # the body (all 5 spheres touching at once) rebounds with the input e
     print(f"\nstraw flat rebound {res.velocities_m_s[-1, 0, 2] / v:.5f}")
     assert res.velocities_m_s[-1, 0, 2] / v == pytest.approx(0.357, rel=0.05)
     assert np.abs(res.angular_velocities_rad_s[-1, 0]).max() < 1e-6
@@ -415,20 +415,26 @@ def _small_pile(n_side=9, layers=9):
                   record=Record(interval_s=0.001))
 
 
-def test_parallel_kernels_match_serial():
+def test_parallel_kernels_match_serial(monkeypatch):
+    from backends.numba_engine import engine as E
+
     sc = _small_pile()
-    serial = NumbaBackend(threads=1).run(sc)
-    par = NumbaBackend(threads=2).run(sc)
-    par2 = NumbaBackend(threads=2).run(sc)
-    assert serial.diagnostics.n_spheres >= 700
-    assert par.diagnostics.extra["parallel_kernels"] and not serial.diagnostics.extra["parallel_kernels"]
-    # deterministic for a given thread count (per-chunk force buffers, fixed chunk bounds)
-    assert np.array_equal(par.positions_m, par2.positions_m)
-    # same physics; only the summation order of contact forces differs (a packed bed is
-    # chaotic, so rounding differences grow: compare early and loosely)
+    one = NumbaBackend(threads=1).run(sc)
+    two = NumbaBackend(threads=2).run(sc)
+    assert one.diagnostics.n_spheres >= E.PARALLEL_MIN_SPHERES
+    assert one.diagnostics.extra["parallel_kernels"] and two.diagnostics.extra["parallel_kernels"]
+    # the chunks are the scene's, not the machine's: the same bits on 1 and 2 threads
+    assert np.array_equal(one.positions_m, two.positions_m)
+    assert np.array_equal(one.quaternions, two.quaternions)
+    # the serial kernels (one chunk) give the same physics; only the summation order of the
+    # contact forces differs (a packed bed is chaotic, so rounding differences grow: compare
+    # early and loosely)
+    monkeypatch.setattr(E, "PARALLEL_MIN_SPHERES", 10**9)
+    serial = NumbaBackend(threads=2).run(sc)
+    assert not serial.diagnostics.extra["parallel_kernels"]
     k = int(np.argmin(np.abs(serial.times_s - 0.002)))
-    assert np.abs(par.positions_m[k] - serial.positions_m[k]).max() < 1e-9
-    assert par.kinetic_energy_j[-1] == pytest.approx(serial.kinetic_energy_j[-1], rel=1e-3)
+    assert np.abs(one.positions_m[k] - serial.positions_m[k]).max() < 1e-9
+    assert one.kinetic_energy_j[-1] == pytest.approx(serial.kinetic_energy_j[-1], rel=1e-3)
 
 
 def test_result_does_not_depend_on_record_blocks():

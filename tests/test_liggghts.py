@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import straw_errors
-from backends.liggghts import (LIGGGHTS_LIMITS, LiggghtsBackend, RestitutionCalibration, RestitutionMapping,
+from backends.liggghts import (ADAPTER_VERSION, LIGGGHTS_LIMITS, LiggghtsBackend, RestitutionCalibration, RestitutionMapping,
                                build_deck, calibrate_restitution_mapping, find_liggghts)
 from backends.liggghts.reader import matrix_to_quaternion, reconstruct_body, rigid_fit
 from backends.liggghts.script import ScriptOptions, plane_patch_in_box
@@ -74,7 +74,8 @@ def test_lookup_order_env_var_then_path(monkeypatch, tmp_path):
     monkeypatch.setenv("DOE_STRAW_LIGGGHTS", str(fake))
     assert find_liggghts() == str(fake)
     assert find_liggghts(str(fake)) == str(fake)                 # explicit path first
-    assert LiggghtsBackend().version() == "LIGGGHTS-PUBLIC 9.9.9"
+    assert LiggghtsBackend().version() == f"LIGGGHTS-PUBLIC 9.9.9 (adapter {ADAPTER_VERSION})"
+    assert LiggghtsBackend().liggghts_version() == "LIGGGHTS-PUBLIC 9.9.9"
     monkeypatch.delenv("DOE_STRAW_LIGGGHTS")
     monkeypatch.setenv("PATH", str(tmp_path / "empty"))
     with pytest.raises(straw_errors.BackendNotFoundError, match="not on PATH"):
@@ -88,6 +89,8 @@ def test_bad_options_are_config_errors():
         LiggghtsBackend(mpi_ranks=0)
     with pytest.raises(straw_errors.ConfigError, match="hook"):
         LiggghtsBackend(extra_commands={"middle": ["run 1"]})
+    with pytest.raises(straw_errors.ConfigError, match="plane_primitives"):
+        LiggghtsBackend(plane_primitives="always")
 
 
 def test_dry_run_writes_script_meshes_and_fixes(tmp_path):
@@ -119,12 +122,40 @@ def test_dry_run_writes_script_meshes_and_fixes(tmp_path):
 
 def test_write_inputs_sphere_scene_uses_a_data_file_and_plane_primitive(tmp_path):
     sc = get_test("drop").scene(options={"particle": "sphere"})
-    script = LiggghtsBackend().write_inputs(sc, tmp_path / "deck")
+    script = LiggghtsBackend(plane_primitives=True).write_inputs(sc, tmp_path / "deck")
     text = script.read_text()
     assert "read_data bodies.data" in text and "fix integrate all nve/sphere" in text
     assert "primitive type 2 zplane 0" in text and "multisphere" not in text
     data = (script.parent / "bodies.data").read_text()
     assert "1 atoms" in data and "Velocities" in data
+
+
+def test_planes_are_meshes_where_wall_forces_are_recorded():
+    """Default ``plane_primitives="auto"``: a fixed axis-aligned plane is a mesh (its force is
+    read back) when the scene records wall forces, a primitive when it does not."""
+    sc = get_test("drop").scene(options={"particle": "sphere"})
+    assert sc.record.wall_forces
+    deck = build_deck(sc)
+    assert deck.wall_kinds == {"plate": "mesh"} and deck.wall_force_columns["plate"] == [
+        "f_w0_plate[1]", "f_w0_plate[2]", "f_w0_plate[3]"]
+    text = deck.files["in.liggghts"]
+    assert "primitive" not in text and "mesh/surface/stress file meshes/w0_plate.stl" in text
+    # the plane cut to the domain box, in the plane z = 0
+    v = [list(map(float, ln.split()[1:])) for ln in deck.files["meshes/w0_plate.stl"].splitlines()
+         if ln.strip().startswith("vertex")]
+    v = np.array(v)
+    assert np.all(v[:, 2] == 0.0) and v[:, 0].min() == pytest.approx(sc.domain_lo_m[0], rel=1e-6)
+    no_forces = get_test("drop").scene(options={"particle": "sphere"})
+    no_forces.record = Record(interval_s=no_forces.record.interval_s, wall_forces=False)
+    assert build_deck(no_forces).wall_kinds == {"plate": "primitive"}
+    assert build_deck(no_forces, ScriptOptions(plane_primitives=False)).wall_kinds == {"plate": "mesh"}
+    assert build_deck(sc, ScriptOptions(plane_primitives=True)).wall_force_columns == {"plate": None}
+    # a plane on a face of the domain box cannot be a mesh: it stays a primitive, with a note
+    tpl = sphere_template("ball", STRAW, 0.003)
+    edge = _plate_scene(tpl, [Body("ball", (0, 0, 0.01))],
+                        walls=[PlaneWall("floor", "steel", (0, 0, -0.05), (0, 0, 1))])
+    deck = build_deck(edge)
+    assert deck.wall_kinds == {"floor": "primitive"} and any("face of the domain box" in n for n in deck.notes)
 
 
 def test_dry_run_stage_motions_and_at_rest_loop(tmp_path):
@@ -137,8 +168,8 @@ def test_dry_run_stage_motions_and_at_rest_loop(tmp_path):
     assert lift.count("move/mesh") == 2 and lift.count("unfix mv") == 2
     assert "variable rest0 equal 0" in lift and "${ke_total} < 2e-08" in lift
     assert "mesh/surface/stress file meshes/w1_tube.stl" in lift
-    # the floor plane is a primitive; the disc, tube and guide meshes
-    assert "zplane -0.05" in lift and "n_meshes 3" in lift
+    # the floor plane is a mesh too (the scene records wall forces); the disc, tube and guide meshes
+    assert "zplane" not in lift and "n_meshes 4" in lift
 
 
 def test_restitution_limits_and_mapping(tmp_path):
@@ -238,6 +269,7 @@ def test_version_from_banner():
     b = LiggghtsBackend()
     assert b.available()
     assert b.version().startswith("LIGGGHTS-PUBLIC 3.")
+    assert b.version() == f"{b.liggghts_version()} (adapter {ADAPTER_VERSION})"
 
 
 @needs_liggghts
@@ -341,6 +373,65 @@ def test_mesh_wall_force_and_translation():
 
 
 @needs_liggghts
+@pytest.mark.parametrize("plane_primitives", ["auto", True])
+def test_plane_wall_force_mesh_or_nan(plane_primitives):
+    """A straw resting on a PlaneWall floor: written as a mesh (the default when the scene
+    records wall forces) the floor's force is the straw's weight, downwards (statics); as a
+    plane primitive LIGGGHTS gives no force and the result says so with NaN."""
+    tpl = straw_cylinder("straw", STRAW, 0.01, 0.0055)
+    sc = _plate_scene(tpl, [Body("straw", (0.0, 0.0, 0.00275))], e=0.3, mu=0.5, stages=[Stage("rest", 0.05)],
+                      record=Record(interval_s=0.01))
+    res = LiggghtsBackend(plane_primitives=plane_primitives).run(sc)
+    extra = res.diagnostics.extra
+    f = res.wall_forces_n["floor"]
+    assert f.shape == (len(res.times_s), 3)
+    if plane_primitives is True:
+        assert extra["wall_kinds"] == {"floor": "primitive"}
+        assert extra["wall_forces_available"] == {"floor": False}
+        assert np.all(np.isnan(f)) and any("NaN" in n for n in extra["notes"])
+    else:
+        assert extra["wall_kinds"] == {"floor": "mesh"}
+        assert extra["wall_forces_available"] == {"floor": True}
+        assert f[-1] == pytest.approx([0.0, 0.0, -tpl.mass_kg * 9.81], rel=0.02, abs=1e-9 * tpl.mass_kg)
+    assert extra["adapter_version"] == ADAPTER_VERSION
+
+
+@needs_liggghts
+def test_inclined_plate_wall_force_is_the_normal_weight():
+    """Inclined plate (plate mesh, floor plane as a mesh): before sliding the row presses on
+    the tilted plate with m g cos(alpha), within 2 %, and the floor (not reached) is a measured
+    zero; with plane primitives the floor's force is NaN."""
+    test = get_test("inclined-plate")
+    # 30 deg/s to 16 deg (short run); sliding starts near atan(0.366) = 20 deg
+    opts = {"tilt_rate_deg_s": 30.0, "max_angle_deg": 16.0, "settle_s": 0.05, "record_interval_ms": 5.0}
+    sc = test.scene(options=opts)
+    res = LiggghtsBackend().run(sc)
+    extra = res.diagnostics.extra
+    assert extra["wall_kinds"] == {"plate": "mesh", "floor": "mesh"}
+    assert extra["wall_forces_available"] == {"plate": True, "floor": True}
+    assert np.all(res.wall_forces_n["floor"] == 0.0)
+    rate, t0 = sc.meta["tilt_rate_rad_s"], sc.meta["tilt_start_s"]
+    f = int(np.argmin(np.abs(res.times_s - (t0 + math.radians(15.0) / rate))))
+    alpha = rate * (res.times_s[f] - t0)
+    mu = sc.meta["parameters"]["straw-steel.static_friction"]
+    assert math.radians(14.0) < alpha < math.radians(16.0) and math.tan(alpha) < 0.8 * mu
+    # still at rest on the plate: its position in the plate frame is that at the tilt start
+    f0 = int(np.argmin(np.abs(res.times_s - t0)))
+    c, s_ = math.cos(alpha), math.sin(alpha)
+    back = np.array([[c, 0.0, -s_], [0.0, 1.0, 0.0], [s_, 0.0, c]])      # rotation by -alpha about +y
+    assert np.allclose(back @ res.positions_m[f, 0], res.positions_m[f0, 0], atol=1e-5)
+    # closed-form statics of a body at rest on a plane tilted by alpha: normal force m g cos(alpha)
+    weight = sc.templates["row"].mass_kg * float(np.linalg.norm(sc.gravity_m_s2))
+    normal = np.array([s_, 0.0, c])                  # plate normal after the tilt about +y
+    pressing = -float(res.wall_forces_n["plate"][f] @ normal)       # force on the wall points into it
+    assert pressing == pytest.approx(weight * c, rel=0.02)
+    # plane primitives: the floor's force is not available
+    prim = LiggghtsBackend(plane_primitives=True).run(test.scene(options={**opts, "max_angle_deg": 1.0}))
+    assert prim.diagnostics.extra["wall_forces_available"] == {"plate": True, "floor": False}
+    assert np.all(np.isnan(prim.wall_forces_n["floor"])) and np.all(np.isfinite(prim.wall_forces_n["plate"]))
+
+
+@needs_liggghts
 def test_at_rest_stage_with_a_motion_inside_it():
     """A stage with an at-rest stop and a wall motion that starts and stops inside it: the
     motion's fix is removed whether or not the stage ended early, and the stage ends at rest
@@ -415,7 +506,8 @@ REDUCED = {
     "slope": ({"max_time_s": 2.0}, False),
     # the pile must span several sphere diameters for the profile fit: an 80 mm disc
     "lifting-cylinder": ({"n_straws": 400, "n_spheres": 3, "tube_inner_diameter_mm": 80.0, "tube_height_mm": 40.0,
-                          "lift_speed_m_s": 0.1, "fill_max_s": 0.4, "settle_max_s": 0.4}, True),
+                          "lift_speed_m_s": 0.1, "fill_max_s": 0.4, "settle_max_s": 0.4,
+                          "min_apex_ratio": 0.0}, True),  # may keep a flat top (docs/validation.md 4.5)
     "side-plate": ({"n_straws": 60, "box_length_mm": 50.0, "box_width_mm": 25.0, "fill_height_mm": 20.0,
                     "lift_speed_m_s": 0.2, "fill_max_s": 0.4, "settle_max_s": 0.3}, False),
 }
@@ -428,6 +520,7 @@ def test_virtual_tests_run_on_liggghts(name):
     out = get_test(name).run(LiggghtsBackend(), options=REDUCED[name][0])
     assert out.backend == "liggghts"
     assert out.diagnostics["backend_version"].startswith("LIGGGHTS")
+    assert out.diagnostics["backend_version"].endswith(f"(adapter {ADAPTER_VERSION})")
     first = out.indices[get_test(name).indices[0]]
     assert math.isfinite(first), out.indices
 

@@ -161,8 +161,8 @@ def test_mock_campaign_report(mock_report):
     for step in campaign.steps:
         assert any(h.startswith(f"Step {step.position + 1}: {step.name}") for h in page.h2), step.name
     assert "Calibrated parameters" in page.h2 and "Angle of repose of a verification pile" in page.h2
-    # runs per step: the CCD step needed 13 design + 3 verification runs
-    assert "This step needed 16 DEM run(s): 13 design run(s) for 13 design point(s)" in text
+    # runs per step: the CCD step of a pile needed 13 points on 3 seeds (its default repeats) + 3 verification runs
+    assert "This step needed 42 DEM run(s): 39 design run(s) for 13 design point(s) x 3 repeat(s)" in text
     # the ANOVA of the CCD step, with lack of fit against pure error
     anova = [t for t in page.tables if t["csv"] == "mu_2_fit_angle_of_repose_deg_anova.csv"]
     assert len(anova) == 1 and anova[0]["caption"].startswith("ANOVA")
@@ -171,7 +171,7 @@ def test_mock_campaign_report(mock_report):
     csv = pd.read_csv(out / "mu_2_fit_angle_of_repose_deg_anova.csv").set_index("source")
     stored = load_report_data(campaign).steps[4].result["fit"]["angle_of_repose_deg"]
     assert csv.loc["Lack of fit", "p"] == pytest.approx(stored["lack_of_fit_p"], rel=1e-9)
-    assert csv.loc["Pure error", "df"] == 4            # 5 centre points
+    assert csv.loc["Pure error", "df"] == 39 - 9       # 39 runs at 9 distinct points (centre and 3 seeds each)
     stats = pd.read_csv(out / "mu_2_fit_angle_of_repose_deg_statistics.csv").set_index("statistic")["value"]
     assert stats["adjusted R²"] == pytest.approx(stored["r2_adj"], rel=1e-9)
     assert {"R²", "predicted R²", "CV (%)"} <= set(stats.index)
@@ -199,7 +199,70 @@ def test_mock_campaign_report(mock_report):
     assert "fig_pile.png" in page.refs and any("re-running the verification pile" in ln for ln in lines)
     assert "the re-measured pile reproduces it" in text
     angles = pd.read_csv(out / "pile_angles.csv")
-    assert len(angles) == 6 and angles["angle of repose (deg)"].between(20, 45).all()
+    # one row per profile direction the pile measure uses (at least the four perpendicular
+    # ones) and the two flanks of the side view
+    views = angles["direction (deg from +x) / view"].astype(str).str.startswith("side view")
+    assert views.sum() == 2 and (~views).sum() >= 4 and angles["angle of repose (deg)"].between(20, 45).all()
+
+
+def _centre_runs(campaign, step: str, index: str) -> list[float]:
+    """``index`` of the distinct complete design runs of ``step`` at the centre of its factor
+    ranges, read straight from the store (runs table, linked through step_runs)."""
+    from doe_straw.campaign.store import Store
+
+    st_ = campaign.step(step)
+    centre = {k: (lo + hi) / 2 for k, lo, hi in st_.factors}
+    with Store(campaign.store_path) as store:
+        keys = {ln["run_key"] for ln in store.step_links(campaign.name, step) if ln["phase"] == "design"}
+        runs = store.get_runs(sorted(keys))
+    return [r["indices"][index] for r in runs.values()
+            if r["state"] == "complete" and all(r["parameters"][k] == pytest.approx(v, rel=1e-9)
+                                                for k, v in centre.items())]
+
+
+def test_replicate_scatter_at_the_design_centre(mock_report):
+    import numpy as np
+
+    campaign, d, index, _ = mock_report
+    out = index.parent
+    page = parse(index)
+    text = " ".join("".join(page.text).split())
+    # mu_2: a CCD of a pile on 3 seeds per point; the centre points (5 x 3 runs) are its centre
+    table = pd.read_csv(out / "mu_2_replicates_centre.csv").set_index("index")
+    aor = table.loc["angle_of_repose_deg"]
+    values = _centre_runs(campaign, "mu_2", "angle_of_repose_deg")
+    assert len(values) == 15 and aor["runs at the centre"] == 15
+    assert aor["distance from the centre (coded)"] == 0
+    assert aor["replicate SD at the centre"] == pytest.approx(float(np.std(values, ddof=1)), rel=1e-9)
+    assert aor["mean at the centre"] == pytest.approx(float(np.mean(values)), rel=1e-9)
+    assert aor["df of the pooled SD"] == 39 - 9 and aor["replicated points"] == 9
+    # every index on the page is a noisy one; the others are named in the caption
+    for idx, row in table.iterrows():
+        vals = _centre_runs(campaign, "mu_2", idx)
+        assert row["replicate SD at the centre"] == pytest.approx(float(np.std(vals, ddof=1)), rel=1e-9, abs=1e-12)
+    caption = [t for t in page.tables if t["csv"] == "mu_2_replicates_centre.csv"][0]["caption"]
+    assert caption.startswith("Replicate scatter of each noisy index at the design centre")
+    assert "3 repeat(s) per design point, each on its own seed (the default for a test with a random fill)" in text
+    # the two-factor step shows the replicate means ± SD against the model; steps without
+    # replicates (the drop sweep, one run per level) have neither table nor figure
+    assert "fig_mu_2_replicates.png" in page.refs
+    assert not (out / "e_s_replicates_centre.csv").exists() and "fig_e_s_replicates.png" not in page.refs
+
+
+def test_one_factor_fit_figure_draws_replicate_error_bars():
+    from matplotlib.container import ErrorbarContainer
+
+    from doe_straw.report import figures
+
+    curve = {"label": "angle (deg)", "x": [0.3, 0.5], "mean": [31.0, 35.0], "points_x": [0.3, 0.3, 0.5, 0.5],
+             "points_y": [30.9, 31.1, 34.8, 35.2], "target": 33.5,
+             "replicates": {"x": [0.3, 0.5], "mean": [31.0, 35.0], "sd": [0.14, 0.28], "n": [2, 2]}}
+    fig = figures.fit_curve_figure("mu (-)", [curve], 0.4, (0.3, 0.5))
+    bars = [c for c in fig.axes[0].containers if isinstance(c, ErrorbarContainer)]
+    assert len(bars) == 1 and "mean ± SD of the replicates (2 runs per point)" in bars[0].get_label()
+    segments = bars[0].lines[2][0].get_segments()
+    assert [tuple(map(float, seg[:, 1])) for seg in segments] == [
+        pytest.approx((31.0 - 0.14, 31.0 + 0.14)), pytest.approx((35.0 - 0.28, 35.0 + 0.28))]
 
 
 def test_second_report_reuses_the_pile_positions(mock_report):

@@ -65,6 +65,44 @@ def test_lifting_cylinder_mock_angle(mu_s, mu_r):
     assert out.indices["angle_of_repose_deg"] == pytest.approx(mock_angle_of_repose_deg(mu_s, mu_r), abs=1.0)
     for d in (0, 90, 180, 270):
         assert f"angle_of_repose_{d}_deg" in out.indices
+    # the default: 8 side views all round the pile, two flanks each
+    assert out.indices["angle_of_repose_n_flanks"] == 16
+    assert math.isfinite(out.indices["angle_of_repose_se_deg"]) and out.indices["angle_of_repose_se_deg"] > 0
+    assert set(out.indices) == set(get_test("lifting-cylinder").indices)
+
+
+def test_lifting_cylinder_views_sd_se_and_directional_indices_on_mock():
+    test = get_test("lifting-cylinder")
+    assert test.version == "2"
+    params = {"straw-straw.static_friction": 0.4, "straw-straw.rolling_friction": 0.07}
+    angle = mock_angle_of_repose_deg(0.4, 0.07)
+    for n_views in (1, 3, 8):
+        out = test.run(MOCK, params=params, options={"n_views": n_views})
+        ix = out.indices
+        assert ix["angle_of_repose_n_flanks"] == 2 * n_views
+        # the mock's cone is the same in every direction: the flanks agree to a fraction of a
+        # degree, and the mean is the made-up angle
+        assert ix["angle_of_repose_deg"] == pytest.approx(angle, abs=1.0)
+        assert 0 < ix["angle_of_repose_sd_deg"] < 1.0
+        assert 0 < ix["angle_of_repose_se_deg"] <= ix["angle_of_repose_sd_deg"]
+        # views at k 180 / n deg: flanks face k 180 / n +- 90 deg; 0 and 180 only for even n
+        for d in (90, 270):
+            assert ix[f"angle_of_repose_{d}_deg"] == pytest.approx(angle, abs=1.5)
+        for d in (0, 180):
+            assert math.isnan(ix[f"angle_of_repose_{d}_deg"]) == (n_views % 2 == 1)
+    for method, n_flanks in (("silhouettes", 4), ("slabs", 4)):
+        ix = test.run(MOCK, params=params, options={"profile_method": method}).indices
+        assert ix["angle_of_repose_n_flanks"] == n_flanks
+        assert all(math.isfinite(ix[f"angle_of_repose_{d}_deg"]) for d in (0, 90, 180, 270))
+
+
+def test_lifting_cylinder_bad_view_options():
+    with pytest.raises(ConfigError, match="n_views.*lifting-cylinder.*must be >= 1. Got 0"):
+        get_test("lifting-cylinder").run(MOCK, options={"n_views": 0})
+    with pytest.raises(ConfigError, match="profile_method.*'photo' is not accepted.*views"):
+        get_test("lifting-cylinder").run(MOCK, options={"profile_method": "photo"})
+    with pytest.raises(ConfigError, match="min_apex_ratio.*must be <= 1.0"):
+        get_test("lifting-cylinder").run(MOCK, options={"min_apex_ratio": 1.2})
 
 
 def test_angle_of_repose_rises_with_friction_on_mock():
@@ -78,6 +116,30 @@ def test_side_plate_mock_angle_and_length_effect():
     out50 = get_test("side-plate").run(MOCK, options={"straw_length_mm": 50})
     assert out10.indices["angle_of_repose_deg"] == pytest.approx(mock_angle_of_repose_deg(0.4, 0.07, 10, True), abs=1.0)
     assert out50.indices["angle_of_repose_deg"] > out10.indices["angle_of_repose_deg"]
+
+
+def test_side_plate_strips_on_mock():
+    test = get_test("side-plate")
+    assert test.version == "3"
+    for n_strips in (1, 2, 4):
+        ix = test.run(MOCK, options={"straw_length_mm": 10, "n_strips": n_strips}).indices
+        assert set(ix) == set(test.indices)
+        assert ix["angle_of_repose_n_strips"] == n_strips
+        # the mock's ramp is the same across the box: every strip measures the made-up angle
+        assert ix["angle_of_repose_deg"] == pytest.approx(mock_angle_of_repose_deg(0.4, 0.07, 10, True), abs=1.0)
+        if n_strips == 1:
+            assert math.isnan(ix["angle_of_repose_sd_deg"]) and math.isnan(ix["angle_of_repose_se_deg"])
+        else:
+            assert ix["angle_of_repose_se_deg"] == pytest.approx(ix["angle_of_repose_sd_deg"] / math.sqrt(n_strips))
+    with pytest.raises(ConfigError, match="n_strips.*side-plate.*must be >= 1"):
+        test.run(MOCK, options={"n_strips": 0})
+    # 50 strips of 0.8 mm in the 40 mm box: the mock's straws lie across the box side by side,
+    # the sphere centres of each spanning 4.5 mm of its 10 mm, so strips between two straws'
+    # centres hold none; the error names the strips and the option
+    from doe_straw.errors import DataError
+
+    with pytest.raises(DataError, match="side-plate: the slope in 50 strips of 0.8 mm.*Strip .* of 50.*n_strips"):
+        test.run(MOCK, options={"n_strips": 50})
 
 
 def test_registry_has_the_seven_tests():

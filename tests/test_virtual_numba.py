@@ -1,4 +1,4 @@
-"""The virtual tests on the Numba engine against closed-form answers (issue 4 item 5).
+"""The virtual tests on the Numba engine against closed-form answers.
 
 Each reference value names its closed-form source.  Materials and the default contact
 parameters come from the rice-straw material file; runs use one thread (``threads=1``: on a
@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from backends.numba_engine import NumbaBackend
-from doe_straw.aor import angle_from_image, angle_from_positions, angle_from_silhouettes, render_side_view
+from doe_straw.aor import angle_from_image, angle_from_silhouettes, render_side_view
 from doe_straw.materials import rice_straw
 from doe_straw.virtual import get_test
 
@@ -224,8 +224,10 @@ def test_slope_sharp_corner_loses_energy(mu_r):
 # high), the plate lifted at 0.1 m/s, 3 mm profile bins
 SIDE = {"n_straws": 194, "n_spheres": 3, "lift_speed_m_s": 0.1, "profile_bin_mm": 3.0, "seed": 1}
 # lifting cylinder, fast set: 250 straws of 3 spheres in a 60 x 35 mm tube, lifted at 0.1 m/s
+# (heaps of 250 straws on a 60 mm disc are often domed rather than cones, apex ratio 0.57-0.92
+# over seeds 1-5 at mu_s 0.2: the cone check is off here and tested on its own in test_aor.py)
 CYL_SMALL = {"n_straws": 250, "n_spheres": 3, "tube_inner_diameter_mm": 60.0, "tube_height_mm": 35.0,
-             "lift_speed_m_s": 0.1, "fill_max_s": 0.4, "settle_max_s": 0.4, "profile_bin_mm": 3.0, "seed": 1}
+             "lift_speed_m_s": 0.1, "fill_max_s": 0.4, "settle_max_s": 0.4, "seed": 1, "min_apex_ratio": 0.0}
 
 
 @lru_cache(maxsize=None)
@@ -242,32 +244,31 @@ def _angle(test, mu_s, mu_r, opts):
     return _repose(test, mu_s, mu_r, tuple(sorted(opts.items()))).indices["angle_of_repose_deg"]
 
 
+def _mean_angle(test, mu_s, mu_r, opts, seeds=(1, 2, 3)):
+    return float(np.mean([_angle(test, mu_s, mu_r, {**opts, "seed": s}) for s in seeds]))
+
+
+# Piles this small are chaotic: one seed is one draw from a wide distribution (measured on the
+# 194-straw side-plate box at mu_s 0.6, mu_r 0.07, seeds 1-3: 21.5, 28.5 and 43.7 deg; on the
+# 250-straw lifting cylinder at mu_s 0.2: 42.2, 39.1 and 32.0 deg, at 0.6: 51.2, 35.4 and
+# 51.7 deg).  A trend is therefore tested on the mean of three seeds; the side-plate box and the
+# rolling-friction trend need more seeds than CI can afford, so they are slow tests.
+@pytest.mark.slow
 def test_side_plate_angle_rises_with_mu_s_and_mu_r():
     # the angle of repose of a cohesionless granular slope grows with inter-particle sliding
     # and rolling resistance (no closed form; the trend only)
-    assert _angle("side-plate", 0.6, 0.07, SIDE) > _angle("side-plate", 0.2, 0.07, SIDE) + 3.0
-    assert _angle("side-plate", 0.4, 0.15, SIDE) > _angle("side-plate", 0.4, 0.02, SIDE) + 3.0
-
-
-# A 250-straw pile is chaotic, and the scene it starts from is not yet the same bit for bit on
-# every CPU (the packing goes through OpenBLAS, whose kernels differ by CPU; docs/validation.md 4.2,
-# tests/test_reproducibility.py):
-# the pile at mu_s 0.4, mu_r 0.15 gave 47.9 deg (slabs) where docs/validation.md 4.2-4.4 were
-# measured, but on an AVX2-only machine both its slab and its silhouette analyses find only two
-# flank points at these resolutions (DataError).  The cases with that pile are therefore slow
-# tests until scene construction is made CPU-independent (docs/validation.md 4.2).
-MACHINE_DEPENDENT = pytest.mark.slow
+    assert _mean_angle("side-plate", 0.6, 0.07, SIDE) > _mean_angle("side-plate", 0.2, 0.07, SIDE)
+    assert _mean_angle("side-plate", 0.4, 0.15, SIDE) > _mean_angle("side-plate", 0.4, 0.02, SIDE)
 
 
 def test_lifting_cylinder_angle_rises_with_mu_s():
-    # as above, the trend only; the four directional angles of a pile this small scatter by
-    # about 10 deg, the means below differ by 8-30 deg (docs/validation.md, section 4)
-    assert _angle("lifting-cylinder", 0.6, 0.07, CYL_SMALL) > _angle("lifting-cylinder", 0.2, 0.07, CYL_SMALL)
+    # as above, the trend only (means of three seeds: 37.8 and 46.1 deg when measured)
+    assert _mean_angle("lifting-cylinder", 0.6, 0.07, CYL_SMALL) > _mean_angle("lifting-cylinder", 0.2, 0.07, CYL_SMALL)
 
 
-@MACHINE_DEPENDENT
+@pytest.mark.slow
 def test_lifting_cylinder_angle_rises_with_mu_r():
-    assert _angle("lifting-cylinder", 0.4, 0.15, CYL_SMALL) > _angle("lifting-cylinder", 0.4, 0.02, CYL_SMALL)
+    assert _mean_angle("lifting-cylinder", 0.4, 0.15, CYL_SMALL) > _mean_angle("lifting-cylinder", 0.4, 0.02, CYL_SMALL)
 
 
 # --------------------------------------------------------------------------------------
@@ -279,7 +280,8 @@ CYL_FULL = {"lift_speed_m_s": 0.05, "seed": 1}
 
 
 def _image_and_positions(out):
-    """The rendered-image angle (two side views, four flanks) and both position methods."""
+    """The rendered-image angle (two side views, four flanks) and the silhouettes computed from
+    the sphere positions."""
     c, r, _ = out.result.sphere_positions_m(out.scene.templates)
     R = out.scene.meta["base_radius_m"]
     keep = (c[:, 2] > -0.005) & (np.hypot(c[:, 0], c[:, 1]) <= R + 0.005)
@@ -290,24 +292,21 @@ def _image_and_positions(out):
         res = angle_from_image(image)
         flanks += [res.left_deg, res.right_deg]
     sil = angle_from_silhouettes(c, r, base_z_m=0.0)
-    bin_m = out.options.get("profile_bin_mm", 0.0) * 1e-3 or None
-    slab = angle_from_positions(c, r, base_centre_m=(0.0, 0.0), base_z_m=0.0, base_radius_m=R, bin_width_m=bin_m)
     img = float(np.mean(flanks))
     print(f"\nsimulated pile: image {img:.2f} deg (flanks {np.round(flanks, 2)}), silhouettes from "
-          f"positions {sil.angle_deg:.2f} deg ({np.round(list(sil.directional_deg.values()), 2)}), "
-          f"slabs {slab.angle_deg:.2f} deg")
-    return img, sil.angle_deg, slab.angle_deg
+          f"positions {sil.angle_deg:.2f} deg ({np.round(list(sil.directional_deg.values()), 2)})")
+    return img, sil.angle_deg
 
 
 @pytest.mark.parametrize("mu_s, mu_r", [(0.2, 0.07), (0.6, 0.07), (0.4, 0.02),
-                                        pytest.param(0.4, 0.15, marks=MACHINE_DEPENDENT)])
+                                        pytest.param(0.4, 0.15, marks=pytest.mark.slow)])
 def test_image_method_agrees_with_positions_on_reduced_simulated_piles(mu_s, mu_r):
-    # the four piles of the trend test above (250 straws, 60 mm disc, 4-5 spheres high),
-    # rendered in two side views and measured as photos, against the silhouettes computed
-    # exactly from the sphere positions (issue 4 item 5: within 1.5 deg).  Sampled at 0.69 mm
+    # four piles of the fast set (250 straws, 60 mm disc, 4-5 spheres high), rendered in two
+    # side views and measured as photos, against the silhouettes computed exactly from the
+    # sphere positions (the bound the image method is held to: within 1.5 deg).  Sampled at 0.69 mm
     # (the silhouettes' earlier default step) against 0.25 mm pixels, two of them differed
     # by 4.0 and 4.7 deg (docs/validation.md section 4.4)
-    img, sil, _ = _image_and_positions(_repose("lifting-cylinder", mu_s, mu_r, tuple(sorted(CYL_SMALL.items()))))
+    img, sil = _image_and_positions(_repose("lifting-cylinder", mu_s, mu_r, tuple(sorted(CYL_SMALL.items()))))
     assert img == pytest.approx(sil, abs=1.5)
 
 
@@ -316,6 +315,27 @@ def test_image_method_agrees_with_positions_on_simulated_pile():
     # full-size pile (1000 straws); measured before the silhouettes existed: image 39.75 deg,
     # slabs 41.59 deg (docs/validation.md section 4.3).  The slab sections and the whole-depth
     # silhouette sample an irregular pile differently, so the image is compared with the
-    # silhouettes computed from the positions (issue 4 item 5: within 1.5 deg)
-    img, sil, _ = _image_and_positions(_repose("lifting-cylinder", 0.4, 0.07, tuple(sorted(CYL_FULL.items()))))
+    # silhouettes computed from the positions (within 1.5 deg)
+    img, sil = _image_and_positions(_repose("lifting-cylinder", 0.4, 0.07, tuple(sorted(CYL_FULL.items()))))
     assert img == pytest.approx(sil, abs=1.5)
+
+
+def test_simulate_prints_the_pile_noise(capsys):
+    # `doe-straw simulate lifting-cylinder --json` on the fast set with 6 views: the angle comes
+    # with its flank SD, a within-pile standard error and 2 x 6 flanks.  The cone check is off
+    # (heaps this small are often domed, see CYL_SMALL); the SE formula is tested on closed-form
+    # cones in test_aor.py, here only that a real pile gets a finite, positive one
+    import json
+
+    from doe_straw.cli import main
+
+    opts = [f"{k}={v}" for k, v in CYL_SMALL.items()] + ["n_views=6"]
+    args = ["simulate", "lifting-cylinder", "--backend", "numba", "--threads", "1", "--json"]
+    for o in opts:
+        args += ["--option", o]
+    assert main(args) == 0
+    ix = json.loads(capsys.readouterr().out)["indices"]
+    assert ix["angle_of_repose_n_flanks"] == 12
+    assert math.isfinite(ix["angle_of_repose_se_deg"]) and ix["angle_of_repose_se_deg"] > 0
+    assert 0 < ix["angle_of_repose_se_deg"] <= ix["angle_of_repose_sd_deg"]
+    assert 15.0 < ix["angle_of_repose_deg"] < 70.0

@@ -6,12 +6,13 @@ See ``docs/liggghts.md`` for how each scene element maps to LIGGGHTS and for the
 differences from the EDEM-style contact model of the built-in engine.
 """
 
-from .adapter import (ENV_VAR, INSTALL_HINT, LiggghtsBackend, RestitutionCalibration, RestitutionMapping,
-                      calibrate_restitution_mapping, find_liggghts, flat_drop_restitution)
+from .adapter import (ADAPTER_VERSION, ENV_VAR, INSTALL_HINT, LiggghtsBackend, RestitutionCalibration,
+                      RestitutionMapping, calibrate_restitution_mapping, find_liggghts, flat_drop_restitution)
 from .script import LIGGGHTS_LIMITS, ROLLING_MODELS, InputDeck, ScriptOptions, build_deck
 
 __all__ = [
     "LiggghtsBackend",
+    "ADAPTER_VERSION",
     "find_liggghts",
     "ENV_VAR",
     "INSTALL_HINT",

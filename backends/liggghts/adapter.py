@@ -33,8 +33,23 @@ from ..scene import Scene
 from . import reader
 from .script import InputDeck, ScriptOptions, build_deck
 
-__all__ = ["LiggghtsBackend", "ENV_VAR", "INSTALL_HINT", "find_liggghts", "RestitutionCalibration",
-           "RestitutionMapping", "calibrate_restitution_mapping", "flat_drop_restitution"]
+__all__ = ["LiggghtsBackend", "ADAPTER_VERSION", "ENV_VAR", "INSTALL_HINT", "find_liggghts",
+           "RestitutionCalibration", "RestitutionMapping", "calibrate_restitution_mapping", "flat_drop_restitution"]
+
+ADAPTER_VERSION = "2"
+"""Version of this adapter (deck writer and reader), part of :meth:`LiggghtsBackend.version`.
+
+The backend's version string, ``"<LIGGGHTS version> (adapter <ADAPTER_VERSION>)"``, goes
+into the identity of stored campaign runs, so a run made with another adapter is not taken
+for the same run.  Rule: bump this (an integer, as a string) in the same change whenever
+what the adapter writes into the input deck or how it reads the output back can change a
+result (the trajectories, wall forces, kinetic energy or stage ends of any scene); leave it
+for changes that cannot (messages, diagnostics, refactoring, documentation).
+
+History: unversioned (version string the bare LIGGGHTS version) -- the first adapter;
+``"2"`` -- fixed axis-aligned planes of scenes that record wall forces are meshes (their
+force is read back), and the force of a plane primitive is NaN instead of zero.
+"""
 
 ENV_VAR = "DOE_STRAW_LIGGGHTS"
 INSTALL_HINT = ("Install LIGGGHTS (on Debian and Ubuntu: `sudo apt-get install liggghts`, which provides "
@@ -111,9 +126,13 @@ class LiggghtsBackend:
     extra_commands : list of str or dict, optional
         Raw LIGGGHTS commands (see :class:`backends.liggghts.script.ScriptOptions`); a
         list goes after the bodies, before the first stage.
-    plane_primitives : bool
-        Fixed axis-aligned planes as ``wall/gran`` primitives (exact, infinite; no force
-        read-back) instead of meshes.
+    plane_primitives : {"auto", True, False}
+        How a fixed, axis-aligned :class:`~backends.scene.PlaneWall` is written.
+        ``"auto"`` (default): as a mesh (the plane cut to the domain box, so that LIGGGHTS
+        reports its force) when the scene records wall forces (``Record.wall_forces``),
+        else as a ``wall/gran`` primitive (exact, infinite).  ``True``: always a primitive;
+        its force is not available (NaN, ``wall_forces_available`` false).  ``False``:
+        always a mesh.  Planes that move or are not axis-aligned are always meshes.
     template_ntry : int
         LIGGGHTS' Monte-Carlo ``ntry`` per multi-sphere template.
     timeout_s : float, optional
@@ -124,14 +143,15 @@ class LiggghtsBackend:
     ``run`` returns a :class:`~backends.result.RunResult`.  Extra diagnostics: the run
     directory and log path, the LIGGGHTS command, the translation notes, the values
     written per material pair (after the restitution mapping), the insertion pose check
-    (multi-sphere scenes) and the wall-force availability per wall.
+    (multi-sphere scenes) and the wall-force availability per wall
+    (``diagnostics.extra["wall_forces_available"]``; an unavailable force is NaN).
     """
 
     name = "liggghts"
 
     def __init__(self, executable=None, mpi_ranks: int = 1, workdir=None, keep_files: bool = False,
                  rolling_model: str = "cdt", restitution_mapping=None, dry_run: bool = False,
-                 extra_commands=None, plane_primitives: bool = True, template_ntry: int = 1_000_000,
+                 extra_commands=None, plane_primitives: bool | str = "auto", template_ntry: int = 1_000_000,
                  timeout_s: float | None = None):
         if isinstance(mpi_ranks, bool) or not isinstance(mpi_ranks, (int, np.integer)) or mpi_ranks < 1:
             raise ConfigError(f"The 'mpi_ranks' parameter of LiggghtsBackend must be an int >= 1. Got {mpi_ranks!r} instead.")
@@ -145,14 +165,31 @@ class LiggghtsBackend:
         self.restitution_mapping = restitution_mapping
         self.dry_run = bool(dry_run)
         self.extra_commands = extra_commands
-        self.plane_primitives = bool(plane_primitives)
+        self.plane_primitives = bool(plane_primitives) if isinstance(plane_primitives, (bool, np.bool_)) \
+            else plane_primitives
         self.template_ntry = template_ntry
         self.timeout_s = timeout_s
         self._script_options().validate()
 
     # -- protocol ------------------------------------------------------------------------
     def version(self) -> str:
-        """``"LIGGGHTS-PUBLIC 3.8.0"`` from the binary's banner (raises if it is missing)."""
+        """The LIGGGHTS version from the binary's banner and the adapter version.
+
+        Returns
+        -------
+        str
+            ``"LIGGGHTS-PUBLIC 3.8.0 (adapter 2)"``: the banner's version, then
+            :data:`ADAPTER_VERSION`.
+
+        Raises
+        ------
+        BackendNotFoundError
+            When the binary is missing or cannot be run.
+        """
+        return f"{self.liggghts_version()} (adapter {ADAPTER_VERSION})"
+
+    def liggghts_version(self) -> str:
+        """The binary's version alone, ``"LIGGGHTS-PUBLIC 3.8.0"`` (raises if it is missing)."""
         exe = find_liggghts(self.executable)
         if exe not in _VERSION_CACHE:
             try:
@@ -393,14 +430,15 @@ class LiggghtsBackend:
         for w in scene.walls:
             cols = deck.wall_force_columns.get(w.name)
             if cols is None or not len(thermo.steps):
-                wall_forces[w.name] = np.zeros((len(steps), 3))
+                # not measured (a plane primitive): NaN, so that it cannot pass for a zero force
+                wall_forces[w.name] = np.full((len(steps), 3), np.nan)
                 missing.append(w.name)
                 continue
             idx = [deck.thermo_columns.index(c) for c in cols]
             wall_forces[w.name] = thermo.at_steps(steps)[:, idx]
         extra["wall_forces_available"] = {w.name: w.name not in missing for w in scene.walls}
         if missing:
-            extra["notes"].append(f"no LIGGGHTS wall force for {missing} (plane primitives): zeros returned.")
+            extra["notes"].append(f"no LIGGGHTS wall force for {missing} (plane primitives): NaN returned.")
         # kinetic energy
         if len(thermo.steps):
             e_t = thermo.steps * dt
@@ -426,6 +464,8 @@ class LiggghtsBackend:
         extra["thermo_every_steps"] = deck.thermo_every
         extra["rolling_model"] = self.rolling_model
         extra["multisphere"] = deck.multisphere
+        extra["liggghts_version"] = self.liggghts_version()
+        extra["adapter_version"] = ADAPTER_VERSION
         diag = RunDiagnostics(
             backend=self.name, backend_version=self.version(), steps=int(final_step),
             simulated_time_s=float(final_step * dt), wall_time_s=wall_s, timestep_s=dt, at_rest=at_rest,

@@ -13,8 +13,10 @@ mapping of every scene element is documented in ``docs/liggghts.md``; in short:
 * walls -> STL meshes (``fix mesh/surface/stress``, so that the force on each wall can be
   read) handled by one ``fix wall/gran ... mesh``; an axis-aligned :class:`PlaneWall` that
   never moves becomes a ``wall/gran`` plane primitive instead (exact and infinite, but its
-  force is not available); a plane that must be a mesh is cut to the domain box, because
-  LIGGGHTS deletes mesh elements with nodes outside the box;
+  force is not available) when the scene does not record wall forces
+  (``Record.wall_forces`` false) or when plane primitives are forced; a plane that must be
+  a mesh is cut to the domain box, because LIGGGHTS deletes mesh elements with nodes outside
+  the box;
 * bodies (from :func:`backends.insertion.realize_bodies`) -> a ``read_data`` file when every
   template is a single sphere, otherwise one ``fix insert/pack`` per body with a 1 nm region
   at its centre of mass and ``orientation constant`` (multi-sphere templates are
@@ -132,8 +134,13 @@ class ScriptOptions:
         Raw LIGGGHTS commands.  Hooks: ``"setup"`` (after walls and material properties,
         before the bodies), ``"run"`` (after the bodies, before the first stage; a plain
         list goes here), ``"end"`` (after the last stage, before the final dumps).
-    plane_primitives : bool
-        Write fixed, axis-aligned planes as ``wall/gran`` primitives (else as meshes).
+    plane_primitives : {"auto", True, False}
+        How fixed, axis-aligned :class:`PlaneWall` s are written.  ``"auto"``: as meshes
+        (the plane cut to the domain box) when the scene records wall forces
+        (``Record.wall_forces``), so that LIGGGHTS reports their force, else as
+        ``wall/gran`` primitives; ``True``: always primitives (no force read-back: the
+        reader returns NaN); ``False``: always meshes.  Planes that move or are not
+        axis-aligned are meshes whatever this says.
     template_ntry : int
         LIGGGHTS' ``ntry`` (Monte-Carlo points) of each multi-sphere template.  With the
         mass and inertia given and ``use_density`` the spheres stay exactly on the template;
@@ -157,7 +164,7 @@ class ScriptOptions:
     rolling_model: str = "cdt"
     restitution_mapping: RestitutionMapping = None
     extra_commands: Sequence[str] | Mapping[str, Sequence[str]] | None = None
-    plane_primitives: bool = True
+    plane_primitives: bool | str = "auto"
     template_ntry: int = 1_000_000
     cylinder_segments: int = 64
     neighbor_skin_m: float | None = None
@@ -172,6 +179,9 @@ class ScriptOptions:
         if isinstance(self.template_ntry, bool) or not isinstance(self.template_ntry, int) or self.template_ntry < 10000:
             raise ConfigError(f"The 'template_ntry' parameter of LiggghtsBackend must be an int >= 10000. "
                               f"Got {self.template_ntry!r} instead.")
+        if not (isinstance(self.plane_primitives, bool) or self.plane_primitives == "auto"):
+            raise ConfigError(f"The 'plane_primitives' parameter of LiggghtsBackend must be 'auto', True or False. "
+                              f"Got {self.plane_primitives!r} instead.")
         if self.neighbor_skin_m is not None and not (self.neighbor_skin_m > 0):
             raise ConfigError(f"The 'neighbor_skin_m' parameter of LiggghtsBackend must be a positive number, m. "
                               f"Got {self.neighbor_skin_m!r} instead.")
@@ -224,8 +234,10 @@ class InputDeck:
         Values written per pair (``restitution`` after the mapping, ``restitution_scene``,
         ``static_friction``, ``rolling_friction``).
     wall_force_columns : dict of wall name -> list of three thermo column names, or None
-        ``None`` for walls whose force LIGGGHTS cannot give (plane primitives).
+        ``None`` for walls whose force LIGGGHTS cannot give (plane primitives); the reader
+        returns NaN for them.
     wall_kinds : dict of wall name -> "mesh" | "primitive"
+        A :class:`PlaneWall` written as a mesh (the plane cut to the domain box) is ``"mesh"``.
     thermo_columns : list of str
         Column names of the thermo lines, in order.
     stage_names : list of str
@@ -478,18 +490,29 @@ def build_deck(scene: Scene, options: ScriptOptions | None = None, bodies: list[
     primitive_lines: list[str] = []
     rolling = "" if opts.rolling_model == "none" else f" rolling_friction {opts.rolling_model}"
     contact_model = f"model hertz tangential history{rolling}"
+    mode = opts.plane_primitives
+    forces_wanted = bool(scene.record.wall_forces)
+    fallback: list[str] = []           # planes that had to stay primitives although forces are recorded
     for k, w in enumerate(scene.walls):
         ident = f"w{k}_{_ident(w.name)}"
-        if isinstance(w, PlaneWall) and opts.plane_primitives and w.name not in moved and _axis_plane(w):
-            style, pos = _axis_plane(w)
-            primitive_lines.append(f"fix {ident} all wall/gran {contact_model} primitive type {mtype[w.material]} "
-                                   f"{style} {_g(pos)}")
-            wall_kinds[w.name] = "primitive"
-            continue
-        if isinstance(w, PlaneWall):
-            mesh = plane_patch_in_box(w, lo, hi)
-        else:
-            mesh = wall_to_mesh(w, n_segments=opts.cylinder_segments)
+        mesh = None
+        if isinstance(w, PlaneWall) and w.name not in moved and _axis_plane(w) is not None and mode is not False:
+            if mode == "auto" and forces_wanted:
+                # the scene asks for wall forces: LIGGGHTS reports them for meshes only
+                try:
+                    mesh = plane_patch_in_box(w, lo, hi)
+                except SceneError:
+                    # the plane lies on (or outside) a face of the domain box: no mesh fits
+                    fallback.append(w.name)
+            if mesh is None:
+                style, pos = _axis_plane(w)
+                primitive_lines.append(f"fix {ident} all wall/gran {contact_model} primitive type "
+                                       f"{mtype[w.material]} {style} {_g(pos)}")
+                wall_kinds[w.name] = "primitive"
+                continue
+        if mesh is None:
+            mesh = plane_patch_in_box(w, lo, hi) if isinstance(w, PlaneWall) else \
+                wall_to_mesh(w, n_segments=opts.cylinder_segments)
         v = mesh.vertices_m
         if np.any(v < lo) or np.any(v > hi):
             raise SceneError(f"Wall {w.name!r} reaches outside the domain box {_vec(lo)}..{_vec(hi)} m "
@@ -508,7 +531,14 @@ def build_deck(scene: Scene, options: ScriptOptions | None = None, bodies: list[
     if any(k == "primitive" for k in wall_kinds.values()):
         notes.append("axis-aligned fixed plane walls are wall/gran plane primitives "
                      f"({', '.join(n for n, k in wall_kinds.items() if k == 'primitive')}); LIGGGHTS gives no force "
-                     "for them (wall_forces_n is zero) and they act on both sides.")
+                     "for them (wall_forces_n is NaN) and they act on both sides.")
+    if fallback:
+        notes.append(f"plane walls {fallback} lie on a face of the domain box, where no mesh fits (LIGGGHTS deletes "
+                     "mesh nodes outside the box): written as primitives, their force is not available.")
+    plane_meshes = [w.name for w in scene.walls if isinstance(w, PlaneWall) and wall_kinds.get(w.name) == "mesh"]
+    if plane_meshes:
+        notes.append(f"plane walls {plane_meshes} are meshes (the plane cut to the domain box); LIGGGHTS reports "
+                     "their force.")
 
     # ---- frames and thermo -------------------------------------------------------------
     max_steps = sum(max(1, _steps(s.duration_s, dt)) for s in scene.stages)

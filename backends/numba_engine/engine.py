@@ -13,11 +13,19 @@ there is no per-step Python work.  See the sibling modules for the physics:
 * :mod:`.neighbours` -- cell grid and Verlet lists (rebuilt when a sphere moved more than
   half the skin).
 
-Every kernel exists in a serial and a parallel (``prange`` over a few chunks) form; one
-driver (:func:`advance`) runs either, by the number of chunks: one thread or fewer than
-``PARALLEL_MIN_SPHERES`` spheres use the serial ones.  Forces of the
-chunks go to separate buffers that are summed afterwards, so a run is deterministic for a
-given thread count.  Contact velocities are predicted at the end of the step
+Every kernel exists in a serial and a parallel (``prange`` over chunks) form; one driver
+(:func:`advance`) runs either, by the number of chunks: scenes of fewer than
+``PARALLEL_MIN_SPHERES`` spheres run the serial ones, larger scenes always run
+``PARALLEL_CHUNKS`` chunks on however many threads there are (one thread runs them one after
+the other).  Forces of the chunks go to separate buffers that are summed in chunk order, so a
+run gives the same bits for any thread count.
+
+Reproducibility across machines
+-------------------------------
+The loops use only IEEE-exact operations (``+ - * /``, ``sqrt``; Numba fuses no multiply-adds
+without ``fastmath``) and :mod:`backends.detmath`'s sine and cosine, and the scene is packed
+with :mod:`backends.detmath`'s fixed-order sums instead of BLAS, so a seed gives the same
+run on every CPU, BLAS kernel and C library build (tests/test_reproducibility.py).  Contact velocities are predicted at the end of the step
 (``v + dt/2 a``), which makes the damping second-order accurate.
 
 Normal force and "no attraction"
@@ -48,6 +56,7 @@ from numba import njit
 
 from straw_errors import SceneError, SimulationDiverged
 
+from .. import detmath
 from ..result import RunDiagnostics, RunResult, quaternion_to_matrix
 from ..scene import CylinderWall, MeshWall, PlaneWall, RectangleWall, Scene
 from .forces import MAXC, contact_forces_par, contact_forces_ser
@@ -56,10 +65,14 @@ from .kernels import beta_from_restitution, effective_moduli
 from .neighbours import (bin_spheres, build_pairs_par, build_pairs_ser, build_wall_candidates, chunk_bounds,
                          grid_setup, segment_work, transfer_history)
 
-KERNEL_VERSION = "1"
-"""Bumped whenever the engine's physics (and so its results) change."""
+KERNEL_VERSION = "2"
+"""Bumped whenever the engine's results change (physics, arithmetic, packing, chunking), so that a
+campaign store never reuses a run made under another meaning; part of :meth:`NumbaBackend.version`."""
 
 PARALLEL_MIN_SPHERES = 600
+#: work chunks of a scene with at least PARALLEL_MIN_SPHERES spheres, whatever the thread count
+#: (threads beyond this number find no work)
+PARALLEL_CHUNKS = 8
 _CAUSES = {1: "nan", 2: "left_domain", 3: "overlap"}
 
 # fp layout
@@ -341,7 +354,7 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
     for k, body in enumerate(bodies):
         t = scene.templates[body.template]
         q = np.asarray(body.quaternion, float)
-        nq = np.linalg.norm(q)
+        nq = detmath.norm3(q) if np.all(np.isfinite(q)) else math.nan
         if not (np.all(np.isfinite(q)) and nq > 0):
             raise SceneError(f"Body {k}: the quaternion must be finite and non-zero. Got {body.quaternion!r}.")
         q = q / nq
@@ -355,7 +368,7 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
         b_iso[k] = 2 if (iso and t.n_spheres == 1 and not np.any(t.centres_m)) else int(iso)
         rot = quaternion_to_matrix(q)
         w = np.asarray(body.angular_velocity_rad_s, float)
-        b_L[k] = rot @ (t.inertia_kg_m2 * (rot.T @ w))
+        b_L[k] = detmath.matvec3(rot, t.inertia_kg_m2 * detmath.matvec3(rot.T, w))
         b_w[k] = w
         b_first[k + 1] = b_first[k] + t.n_spheres
         s_loc.append(t.centres_m)
@@ -371,7 +384,7 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
     for k in range(n_b):
         rot = quaternion_to_matrix(b_q[k])
         sl = slice(b_first[k], b_first[k + 1])
-        s_pos[sl] = b_pos[k] + s_loc[sl] @ rot.T
+        s_pos[sl] = b_pos[k] + detmath.rotate_rows(s_loc[sl], rot)
     s_ref = s_pos.copy()
     # walls
     n_w = len(scene.walls)
@@ -384,18 +397,18 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
         nv = 0
         if isinstance(wall, PlaneWall):
             n = np.asarray(wall.normal, float)
-            if not np.linalg.norm(n) > 0:
+            if not detmath.norm3(n) > 0:
                 raise SceneError(f"Wall {wall.name!r}: the normal must be non-zero.")
             w_kind[k] = 0
             w_p0[k] = wall.point_m
-            w_n0[k] = n / np.linalg.norm(n)
+            w_n0[k] = n / detmath.norm3(n)
         elif isinstance(wall, CylinderWall):
             a = np.asarray(wall.axis, float)
-            if not (np.linalg.norm(a) > 0 and wall.radius_m > 0 and wall.length_m > 0):
+            if not (detmath.norm3(a) > 0 and wall.radius_m > 0 and wall.length_m > 0):
                 raise SceneError(f"Wall {wall.name!r}: a cylinder needs a non-zero axis, radius and length.")
             w_kind[k] = 1
             w_p0[k] = wall.base_m
-            w_n0[k] = a / np.linalg.norm(a)
+            w_n0[k] = a / detmath.norm3(a)
             w_r[k] = wall.radius_m
             w_len[k] = wall.length_m
         elif isinstance(wall, (RectangleWall, MeshWall)):
@@ -419,8 +432,10 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
     # motions (filled per stage)
     st.MV = [np.zeros(n_w, np.int64), np.zeros((n_w, 3)), np.zeros((n_w, 3)), np.zeros((n_w, 3)),
              np.zeros((n_w, 3)), np.zeros(n_w), np.zeros((n_w, 2)), np.zeros(0, np.int64)]
-    parallel = threads > 1 and n_s >= PARALLEL_MIN_SPHERES
-    n_chunks = threads if parallel else 1
+    # the chunk count is a property of the scene, not of the machine: the same scene gives the
+    # same bits on any number of threads (the chunks' buffers are summed in chunk order)
+    parallel = n_s >= PARALLEL_MIN_SPHERES
+    n_chunks = PARALLEL_CHUNKS if parallel else 1
     st.par = parallel
     st.n_chunks = n_chunks
     st.threads = threads
@@ -536,7 +551,7 @@ class _Run:
                 mv_vel[k] = m.velocity_m_s
             else:
                 a = np.asarray(m.axis_direction, float)
-                a = a / np.linalg.norm(a)
+                a = a / detmath.norm3(a)
                 mv_kind[k] = 2
                 mv_axis[k] = a
                 mv_apt[k] = m.axis_point_m

@@ -5,7 +5,7 @@ into per-chunk buffers ``buf_f[c]``, ``buf_t[c]``, ``buf_m[c]``, ``buf_w[c]``; t
 in parallel (``prange``) without write conflicts and the buffers are summed afterwards, so
 the result depends on the number of chunks but not on thread scheduling.
 
-Damping share (issue 3 item 3)
+Damping share
 ------------------------------
 The effective mass in the damping of a contact is ``m* / n`` where ``n`` is the number of
 sphere contacts (overlap > 0) that the same two bodies -- or the same body and the same wall

@@ -19,6 +19,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .. import detmath
 from .kernels import free_rotation, omega_world, quat_rotate, quat_rotate_inv, spherical_rotation
 
 # fp indices used here (see engine.FP_*)
@@ -219,8 +220,8 @@ def sphere_positions(b_pos, b_q, b_first, s_loc, s_pos):
 
 @njit(cache=True, error_model="numpy")
 def _rodrigues(ax, ay, az, th, out):
-    c = math.cos(th)
-    s = math.sin(th)
+    c = detmath.cos(th)
+    s = detmath.sin(th)
     t = 1.0 - c
     out[0, 0] = c + ax * ax * t; out[0, 1] = ax * ay * t - az * s; out[0, 2] = ax * az * t + ay * s
     out[1, 0] = ay * ax * t + az * s; out[1, 1] = c + ay * ay * t; out[1, 2] = ay * az * t - ax * s

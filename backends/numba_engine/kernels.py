@@ -22,6 +22,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .. import detmath
+
 SQRT_5_6 = math.sqrt(5.0 / 6.0)
 
 
@@ -36,18 +38,20 @@ def effective_moduli(nu_i: float, e_i: float, nu_j: float, e_j: float) -> tuple[
     ``1/E* = (1-nu_i^2)/E_i + (1-nu_j^2)/E_j`` and
     ``1/G* = 2(2-nu_i)(1+nu_i)/E_i + 2(2-nu_j)(1+nu_j)/E_j``.  ``e_j = inf`` is a rigid partner.
     """
-    inv_e = (1.0 - nu_i**2) / e_i + ((1.0 - nu_j**2) / e_j if math.isfinite(e_j) else 0.0)
+    inv_e = (1.0 - nu_i * nu_i) / e_i + ((1.0 - nu_j * nu_j) / e_j if math.isfinite(e_j) else 0.0)
     inv_g = 2.0 * (2.0 - nu_i) * (1.0 + nu_i) / e_i + (
         2.0 * (2.0 - nu_j) * (1.0 + nu_j) / e_j if math.isfinite(e_j) else 0.0)
     return 1.0 / inv_e, 1.0 / inv_g
 
 
-@njit(cache=True, error_model="numpy")
-def beta_from_restitution(e):
-    """``beta = ln e / sqrt(ln^2 e + pi^2)`` (0 for e = 1, negative for e < 1)."""
+def beta_from_restitution(e: float) -> float:
+    """``beta = ln e / sqrt(ln^2 e + pi^2)`` (0 for e = 1, negative for e < 1).
+
+    The logarithm is :func:`backends.detmath.log`, so beta has the same bits on every machine."""
+    e = float(e)
     if e >= 1.0:
         return 0.0
-    le = math.log(e)
+    le = detmath.log(e)
     return le / math.sqrt(le * le + math.pi * math.pi)
 
 
@@ -205,22 +209,22 @@ def free_rotation(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz, dt):
             tau = dt
         if ax == 0:
             phi = tau * bx / ix
-            c = math.cos(phi)
-            s = math.sin(phi)
+            c = detmath.cos(phi)
+            s = detmath.sin(phi)
             by, bz = c * by + s * bz, -s * by + c * bz
-            qw, qx, qy, qz = quat_mul(qw, qx, qy, qz, math.cos(0.5 * phi), math.sin(0.5 * phi), 0.0, 0.0)
+            qw, qx, qy, qz = quat_mul(qw, qx, qy, qz, detmath.cos(0.5 * phi), detmath.sin(0.5 * phi), 0.0, 0.0)
         elif ax == 1:
             phi = tau * by / iy
-            c = math.cos(phi)
-            s = math.sin(phi)
+            c = detmath.cos(phi)
+            s = detmath.sin(phi)
             bz, bx = c * bz + s * bx, -s * bz + c * bx
-            qw, qx, qy, qz = quat_mul(qw, qx, qy, qz, math.cos(0.5 * phi), 0.0, math.sin(0.5 * phi), 0.0)
+            qw, qx, qy, qz = quat_mul(qw, qx, qy, qz, detmath.cos(0.5 * phi), 0.0, detmath.sin(0.5 * phi), 0.0)
         else:
             phi = tau * bz / iz
-            c = math.cos(phi)
-            s = math.sin(phi)
+            c = detmath.cos(phi)
+            s = detmath.sin(phi)
             bx, by = c * bx + s * by, -s * bx + c * by
-            qw, qx, qy, qz = quat_mul(qw, qx, qy, qz, math.cos(0.5 * phi), 0.0, 0.0, math.sin(0.5 * phi))
+            qw, qx, qy, qz = quat_mul(qw, qx, qy, qz, detmath.cos(0.5 * phi), 0.0, 0.0, detmath.sin(0.5 * phi))
     nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     return qw / nq, qx / nq, qy / nq, qz / nq
 
@@ -234,8 +238,8 @@ def spherical_rotation(qw, qx, qy, qz, wx, wy, wz, dt):
         s = 0.5 * dt * (1.0 - x2 * (1.0 / 6.0 - x2 / 120.0))
     else:
         x = math.sqrt(x2)
-        c = math.cos(x)
-        s = 0.5 * dt * math.sin(x) / x
+        c = detmath.cos(x)
+        s = 0.5 * dt * detmath.sin(x) / x
     rw, rx, ry, rz = quat_mul(c, wx * s, wy * s, wz * s, qw, qx, qy, qz)
     n2 = rw * rw + rx * rx + ry * ry + rz * rz
     f = 1.5 - 0.5 * n2 if abs(n2 - 1.0) < 1e-6 else 1.0 / math.sqrt(n2)
@@ -311,6 +315,6 @@ def closest_point_cylinder(px, py, pz, bx, by, bz, ax, ay, az, radius, length):
 def rotation_matrix(axis, angle_rad: float) -> np.ndarray:
     """Right-handed rotation matrix about a unit axis (Rodrigues)."""
     a = np.asarray(axis, float)
-    a = a / np.linalg.norm(a)
+    a = a / detmath.norm3(a)
     k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + math.sin(angle_rad) * k + (1 - math.cos(angle_rad)) * (k @ k)
+    return np.eye(3) + detmath.sin(float(angle_rad)) * k + (1 - detmath.cos(float(angle_rad))) * detmath.matmul3(k, k)

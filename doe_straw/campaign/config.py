@@ -57,7 +57,10 @@ __all__ = [
     "DESIGN_TYPES",
     "ADAPTIVE",
     "default_initial_design",
+    "default_repeats",
     "SURROGATES",
+    "RANDOM_FILL_REPEATS",
+    "DEFAULT_REPEATS",
 ]
 
 #: fixed designs (also the designs an adaptive design may start from)
@@ -66,6 +69,15 @@ DESIGN_TYPES = ("sweep", "ccd", "bbd", "factorial", "lhs", "pb")
 ADAPTIVE = "adaptive"
 #: default ``max_runs`` of an adaptive design (points, initial ones included)
 ADAPTIVE_MAX_RUNS = 20
+#: Default ``repeats`` of a step (runs per design point, each on its own seed): the one place
+#: it is set.  A test whose scene has a random fill seeded by the ``seed`` option (the piles of
+#: ``lifting-cylinder`` and ``side-plate``) gives indices that scatter from seed to seed, so
+#: each design point runs on RANDOM_FILL_REPEATS seeds and the fit sees that scatter (pure
+#: error for the lack-of-fit test, the white noise of a Gaussian process) rather than one draw
+#: of it.  Every other test defaults to DEFAULT_REPEATS (its repeats differ only by a small
+#: pose jitter).  A ``repeats:`` given in the step always wins.
+RANDOM_FILL_REPEATS = 3
+DEFAULT_REPEATS = 1
 SURROGATES = ("linear", "quadratic", "cubic", "gp")
 RULES = ("closest_to_centre", "closest_to_reference")
 _NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
@@ -165,9 +177,11 @@ class Step:
     reference: dict | None = None
     fixed: dict = field(default_factory=dict)  # key -> float | FromStep
     verification: Verification | None = None
-    repeats: int = 1
+    repeats: int = DEFAULT_REPEATS          # runs per design point (default_repeats() unless given)
+    repeats_given: bool = False             # ``repeats`` was given in the step (else the default)
     min_runs: int | None = None
     seeded: bool = False                    # the test takes a ``seed`` option
+    random_fill: bool = False               # ... that seeds a random fill of its scene: noisy indices
     options_ok: bool = True
     n_terms: int = 0
     min_fit_runs: int = 0
@@ -692,6 +706,36 @@ def _n_terms(surrogate: str, options: dict, k: int) -> int:
     return math.comb(k + degree, degree)
 
 
+def default_repeats(random_fill: bool) -> int:
+    """Default ``repeats`` of a step: :data:`RANDOM_FILL_REPEATS` for a test with a seeded random
+    fill, :data:`DEFAULT_REPEATS` otherwise.
+
+    Parameters
+    ----------
+    random_fill : bool
+        Whether the step's test takes a ``seed`` and its scene has a random fill
+        (:attr:`Step.random_fill`).
+
+    Returns
+    -------
+    int
+    """
+    return RANDOM_FILL_REPEATS if random_fill else DEFAULT_REPEATS
+
+
+def _has_random_fill(test, material, params, resolved: dict, scene=None) -> bool:
+    """Whether the scene of ``test`` has a random fill (``scene.fills``): built with the step's
+    options (or, when they do not build one, the test's defaults)."""
+    if scene is not None:
+        return bool(scene.fills)
+    for opts in (resolved, test.resolve_options({})):
+        try:
+            return bool(test.scene(material, params, opts).fills)
+        except DoeStrawError:
+            continue
+    return False
+
+
 def _step(v: _Validator, raw, path, position, material, meas, params, earlier: list[Step], names_seen) -> Step:
     from ..virtual import get_test
     from ..virtual.base import REGISTRY
@@ -727,7 +771,8 @@ def _step(v: _Validator, raw, path, position, material, meas, params, earlier: l
 
     fixed_by_test = {k.replace("<wall>", material.wall_pair).replace("<particle>", material.particle_pair): x
                      for k, x in test.fixed.items()}
-    repeats = _run(v.integer, s.get("repeats", 1), path + ("repeats",), 1) or 1
+    repeats_given = "repeats" in s
+    repeats = _run(v.integer, s["repeats"], path + ("repeats",), 1) if repeats_given else None
 
     # factors -----------------------------------------------------------------------------------
     factors: list[tuple[str, float, float]] = []
@@ -748,6 +793,10 @@ def _step(v: _Validator, raw, path, position, material, meas, params, earlier: l
             if k in s:
                 v.err(path + (k,), f"'{k}' belongs to a calibration step, and this step has no 'factors'; "
                                    f"give 'factors' or remove '{k}'")
+        if repeats_given:
+            v.err(path + ("repeats",), f"'repeats' sets the runs per design point of a calibration step, and this "
+                                       f"step has no 'factors'; got {_show(s['repeats'])}: set the runs per case "
+                                       f"with verification.repeats, or give 'factors'")
         if "verification" not in s:
             v.err(path, "a step without 'factors' only verifies, so it needs 'verification'")
 
@@ -763,13 +812,15 @@ def _step(v: _Validator, raw, path, position, material, meas, params, earlier: l
             k = f"{pair[1]}-{pair[0]}.{parts[1]}"
         declared.append(str(k))
     step = Step(name=name, position=position, test=tname, options=options, resolved_options=resolved,
-                factors=factors, declared_factors=declared, fixed=fixed, repeats=repeats, seeded=seeded,
-                options_ok=options_ok)
+                factors=factors, declared_factors=declared, fixed=fixed, seeded=seeded, options_ok=options_ok,
+                repeats_given=repeats_given)
     step.config_hash = hashlib.sha256(json.dumps(_jsonable(raw), sort_keys=True).encode()).hexdigest()[:16]
 
     # a scene must build with these options (catches geometry the options cannot hold)
-    if options_ok:
-        _check_scene(v, test, material, params, fixed, resolved, path + ("options",))
+    scene = _check_scene(v, test, material, params, fixed, resolved, path + ("options",)) if options_ok else None
+    # replicates where the indices scatter: the default repeats of a seeded random fill
+    step.random_fill = seeded and _has_random_fill(test, material, params, resolved, scene)
+    step.repeats = repeats if repeats is not None else default_repeats(step.random_fill)
 
     if calibrates:
         _run(_calibration, v, step, s, path, material, meas, test, factors_ok)
@@ -802,15 +853,17 @@ def _resolve_options(v: _Validator, test, options: dict, path) -> dict | None:
         return None
 
 
-def _check_scene(v, test, material, params, fixed, resolved, path) -> None:
+def _check_scene(v, test, material, params, fixed, resolved, path):
+    """Build the scene once (literal fixed values applied); return it, or None (a problem recorded)."""
     trial = dict(params)
     for k, x in fixed.items():
         if not isinstance(x, FromStep):
             trial[k] = x
     try:
-        test.scene(material, trial, resolved)
+        return test.scene(material, trial, resolved)
     except DoeStrawError as exc:
         v.err(path, f"the test '{test.name}' cannot build its scene with these options: {exc}")
+        return None
 
 
 def _factor(v, material, meas, k, spec, path, fixed_by_test, tname) -> tuple[str, float, float]:
@@ -977,12 +1030,20 @@ def _calibration(v: _Validator, step: Step, s: dict, path, material, meas, test,
         step.design_table = table
         n_rows = len(table)
         distinct = len({tuple(r) for r in table[step.factor_names].itertuples(index=False)})
+        # a seeded test runs every row and repeat on its own seed; other repeats are one run
         step.planned_design_runs = n_rows * step.repeats if step.seeded else distinct
         what = "initial design" if adaptive else "design"
+        how = (f" ({n_rows} point(s) x {step.repeats} repeat(s))" if step.seeded and step.repeats > 1 else "")
+        # replicates add runs, not points: the model's terms need as many distinct points
+        need_points = 2 if sur == "gp" else step.n_terms
         if step.planned_design_runs < step.min_fit_runs:
-            v.err(tdp, f"the {what} gives {step.planned_design_runs} distinct run(s); a {sur} surrogate in {k} "
+            v.err(tdp, f"the {what} gives {step.planned_design_runs} distinct run(s){how}; a {sur} surrogate in {k} "
                        f"factor(s) has {step.n_terms} terms and needs at least {step.min_fit_runs} runs; add levels "
                        f"or points")
+        elif distinct < need_points:
+            v.err(tdp, f"the {what} has {distinct} distinct point(s); a {sur} surrogate in {k} factor(s) has "
+                       f"{step.n_terms} terms and needs at least {need_points} distinct points (repeats: "
+                       f"{step.repeats} add replicate runs at the same points, not points); add levels or points")
         else:
             _dry_fit(v, step, table, path + ("surrogate",))
 
@@ -1219,6 +1280,9 @@ def _dry_fit(v: _Validator, step: Step, table, path) -> None:
     X = table[step.factor_names].to_numpy(dtype=float)
     Z = table[[f"{n}_coded" for n in step.factor_names]].to_numpy(dtype=float)
     y = 1.0 + Z.sum(axis=1) + 0.3 * (Z ** 2).sum(axis=1) + 0.01 * np.sin(7.0 * Z).sum(axis=1)
+    if step.seeded and step.repeats > 1:   # the fit will see every repeat as a run of its own
+        X, y = np.repeat(X, step.repeats, axis=0), np.repeat(y, step.repeats)
+        y = y + 1e-3 * np.tile(np.arange(step.repeats) - (step.repeats - 1) / 2.0, len(Z))
     options = dict(step.surrogate_options)
     if step.adaptive is not None and "kernel" not in options:   # the prior adaptive_design fits with
         from ..adaptive import adaptive_kernel

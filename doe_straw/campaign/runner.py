@@ -17,6 +17,7 @@ names, imported by the campaign process and by every worker) so that worker proc
 from __future__ import annotations
 
 import collections
+import contextlib
 import hashlib
 import importlib
 import os
@@ -181,9 +182,15 @@ def execute_run(payload: Mapping) -> dict:
     if version != payload["backend_version"]:
         raise BackendError(f"this worker has backend {name} version {version!r}, but the run was planned for "
                            f"{payload['backend_version']!r}; install the same engine on every worker.")
-    outcome = get_test(payload["test"]).run(backend, material=material_from_dict(payload["material"]),
-                                            params=payload["parameters"], options=payload["options"],
-                                            progress=False)
+    guard = contextlib.nullcontext()
+    if name == "numba":  # workers compiling at once: one compiles, the others wait and load its cache
+        from backends.numba_engine import compile_guard
+
+        guard = compile_guard()
+    with guard:
+        outcome = get_test(payload["test"]).run(backend, material=material_from_dict(payload["material"]),
+                                                params=payload["parameters"], options=payload["options"],
+                                                progress=False)
     d = outcome.to_dict()
     return {"indices": d["indices"], "diagnostics": d["diagnostics"]}
 

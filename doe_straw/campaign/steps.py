@@ -6,23 +6,27 @@ in order.  For each step:
 1. the parameter table: the campaign's ``parameters`` (default: the physical estimates of
    :func:`doe_straw.materials.default_parameters`), then the step's ``fixed`` values, literal
    or taken from an earlier step's calibrated value (``{from: STEP}``);
-2. calibration steps: one run per design point and repeat (the step's ``repeats``; for a
+2. calibration steps: one run per design point and repeat (the step's ``repeats``, by
+   default :data:`~doe_straw.campaign.config.RANDOM_FILL_REPEATS` for a test with a seeded
+   random fill and 1 otherwise, :func:`~doe_straw.campaign.config.default_repeats`; for a
    test that takes a ``seed`` option, replicated points and repeats get distinct seeds, so
    the centre points of a CCD are real replicates); a surrogate per target index fitted to
-   the completed runs; :func:`doe_straw.inversion.invert` for the factor values that hit the
-   targets (a level set when there are fewer targets than factors, with the rule that picked
-   the reported point);
+   the completed runs, every replicate a run of its own;
+   :func:`doe_straw.inversion.invert` for the factor values that hit the targets (a level
+   set when there are fewer targets than factors, with the rule that picked the reported
+   point);
 3. verification: the cases, each ``repeats`` times, with the calibrated parameters;
    :func:`doe_straw.stats.verify` (paired t-test, relative error, equivalence test) per
    compared index;
 4. the step result (a JSON dict, layout in ``docs/campaigns.md``) goes to the store.
 
 An adaptive step (``design: {type: adaptive, ...}``) replaces 2. by
-:func:`doe_straw.adaptive.adaptive_design`: its initial design, then the runs a Gaussian
-process asks for, batch by batch, each point a normal run (run key, store, executor) until the
-target is located within the tolerance or ``max_runs`` is spent; the design is a deterministic
-function of the stored responses, so a resumed (or repeated) ``run`` replays it from the store
-and goes on where it stopped (:func:`_run_adaptive`).
+:func:`doe_straw.adaptive.adaptive_design`: its initial design, then the points a Gaussian
+process asks for, batch by batch, each point ``repeats`` normal runs (run key, store,
+executor; the process is fitted to every run) until the target is located within the
+tolerance or ``max_runs`` points are spent; the design is a deterministic function of the
+stored responses, so a resumed (or repeated) ``run`` replays it from the store and goes on
+where it stopped (:func:`_run_adaptive`).
 
 Failure policy: a failed run is recorded with its error and never retried automatically
 (``retry_failed=True`` retries).  A calibration step goes on when at least ``min_runs``
@@ -251,8 +255,9 @@ class _AdaptiveEvaluator:
     *j* of a point, repeat *r* -> ``seed + j * repeats + r``), links the whole design so far to
     the step in the store, brings the new runs to ``complete`` or ``failed`` through
     :func:`run_batch` (a completed run is never repeated: on a resumed campaign the design is
-    replayed from the stored results) and returns per point the mean of the finite values of
-    each target index over its repeats (NaN when no repeat gave one).
+    replayed from the stored results) and returns one row per distinct run with its point
+    (``point``, :data:`doe_straw.adaptive.REPLICATE_COLUMN`) and the value of each target index
+    (NaN for a failed run), so that the Gaussian process sees the scatter of the repeats.
     """
 
     def __init__(self, campaign, step: Step, store: Store, executor, owner, info, base, retry_failed, progress):
@@ -269,6 +274,7 @@ class _AdaptiveEvaluator:
     def __call__(self, points):
         import pandas as pd
 
+        from ..adaptive import REPLICATE_COLUMN
         from .config import _round
 
         step, names = self.step, self.step.factor_names
@@ -295,15 +301,20 @@ class _AdaptiveEvaluator:
                          retry_failed=self.retry_failed, progress=self.progress,
                          desc=f"[{step.position + 1}/{len(self.campaign.steps)}] {step.name} {what}")
         self.runs.update(runs)
-        out: dict[str, list] = {t.index: [] for t in step.targets}
+        # one row per distinct run of each point (its replicates), NaN for a failed run or a
+        # missing value: the Gaussian process is fitted to the runs, not to their mean
         first = new[0].point if new else 0
+        rows = []
         for point in range(first, self.n_points + 1):
-            ps = [p for p in new if p.point == point]
-            for t in step.targets:
-                vals = [float(runs[p.key]["indices"][t.index]) for p in ps
-                        if runs[p.key]["state"] == "complete" and _finite((runs[p.key]["indices"] or {}).get(t.index))]
-                out[t.index].append(float(np.mean(vals)) if vals else math.nan)
-        return pd.DataFrame(out)
+            keys = list(dict.fromkeys(p.key for p in new if p.point == point))
+            for key in keys:
+                r = runs[key]
+                row = {REPLICATE_COLUMN: point - first}
+                for t in step.targets:
+                    v = (r["indices"] or {}).get(t.index) if r["state"] == "complete" else None
+                    row[t.index] = float(v) if _finite(v) else math.nan
+                rows.append(row)
+        return pd.DataFrame(rows, columns=[REPLICATE_COLUMN] + [t.index for t in step.targets])
 
 
 def _adaptive_rows(step: Step, plan: list[PlannedRun], runs: dict, points: list[dict]) -> list[dict]:

@@ -15,6 +15,7 @@ JSON of ``tests --json``: a list of ``{"name", "summary", "indices", "options": 
 
 from __future__ import annotations
 
+import contextlib
 import json
 
 from ..errors import ConfigError
@@ -28,6 +29,15 @@ def _pairs(items, what: str) -> dict:
         k, v = item.split("=", 1)
         out[k.strip()] = v.strip()
     return out
+
+
+def _compile_guard(backend: str):
+    """The numba engine's first-compile notice and lock (:mod:`backends.numba_engine.compile_cache`)."""
+    if backend != "numba":
+        return contextlib.nullcontext()
+    from backends.numba_engine import compile_guard
+
+    return compile_guard()
 
 
 def _run_simulate(args) -> int:
@@ -46,11 +56,12 @@ def _run_simulate(args) -> int:
             raise ConfigError("--threads applies to the numba backend only.")
         backend_opts["threads"] = args.threads
     backend = get_backend(args.backend, **backend_opts)
-    if args.vtk:
-        outcome = _run_with_vtk(test, backend, material, params, options, args.vtk)
-    else:
-        outcome = test.run(backend, material=material, params=params, options=options,
-                           progress=False if args.json else None)
+    with _compile_guard(args.backend):
+        if args.vtk:
+            outcome = _run_with_vtk(test, backend, material, params, options, args.vtk)
+        else:
+            outcome = test.run(backend, material=material, params=params, options=options,
+                               progress=False if args.json else None)
     if args.json:
         print(json.dumps(outcome.to_dict(), indent=2))
     else:

@@ -8,7 +8,10 @@ Figures
 -------
 * :func:`fit_curve_figure` -- one factor: the fitted curve of each target response with the
   design points, the target line, the solution and the other roots marked (a ±2 sd band
-  for a Gaussian process).
+  for a Gaussian process), and the mean ± SD of the replicate runs at each replicated
+  design point as error bars.
+* :func:`replicates_figure` -- replicated design points of any number of factors: the runs
+  and their mean ± SD at each point against the fitted model there.
 * :func:`contour_figure` -- two factors: filled contours of each response surface, the
   target level set (the contour at the target, and the traced level-set points), the design
   points, the factor region and the chosen point.
@@ -34,6 +37,7 @@ __all__ = [
     "fit_curve_figure",
     "contour_figure",
     "slices_figure",
+    "replicates_figure",
     "verification_figure",
     "adaptive_history_figure",
     "pile_figure",
@@ -72,7 +76,10 @@ def fit_curve_figure(factor_label: str, curves: Sequence[Mapping], solution: flo
         curve), optional ``std`` (shape (n,), drawn as a ±2 sd band), ``points_x``/
         ``points_y`` (design runs), ``target`` (float), ``target_label`` (str), optional
         ``roots`` (list of float: every factor value hitting the target), ``predicted``
-        (float: the model at the solution).
+        (float: the model at the solution), optional ``replicates`` (None, or a dict of
+        equally long lists ``x`` (factor values of the replicated design points), ``mean``,
+        ``sd`` (sample SD of their runs, response units) and ``n`` (runs per point), drawn as
+        mean ± SD error bars).
     solution : float or None
         The calibrated factor value.
     factor_range : (low, high)
@@ -87,6 +94,14 @@ def fit_curve_figure(factor_label: str, curves: Sequence[Mapping], solution: flo
             ax.fill_between(x, mean - 2 * sd, mean + 2 * sd, color="tab:blue", alpha=0.15, lw=0,
                             label="model ± 2 sd")
         ax.plot(c["points_x"], c["points_y"], label=f"design runs (n = {len(c['points_x'])})", **_POINT)
+        reps = c.get("replicates")
+        if reps and len(reps.get("x") or []):
+            n = np.asarray(reps["n"], int)
+            ax.errorbar(np.asarray(reps["x"], float), np.asarray(reps["mean"], float),
+                        yerr=np.asarray(reps["sd"], float), fmt="s", ms=4, color="tab:orange", ecolor="tab:orange",
+                        capsize=4, lw=1.4, zorder=5,
+                        label=f"mean ± SD of the replicates ({n.min()}" + (f"-{n.max()}" if n.max() > n.min() else "")
+                              + " runs per point)")
         if c.get("target") is not None:
             ax.axhline(c["target"], color="tab:green", ls="--", lw=1.3,
                        label=c.get("target_label") or f"target {c['target']:.4g}")
@@ -179,6 +194,49 @@ def slices_figure(panels: Sequence[Mapping], title: str = "") -> Figure:
         ax.set_ylabel(p["ylabel"])
         ax.grid(alpha=0.3)
         ax.legend(fontsize="small")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def replicates_figure(panels: Sequence[Mapping], title: str = "") -> Figure:
+    """Replicate runs and their mean ± SD at each design point against the fitted model.
+
+    Parameters
+    ----------
+    panels : sequence of dict, one per response
+        ``label`` (response with unit); ``groups`` (list of dicts, one per design point:
+        ``y`` (list of float, the values of its runs), ``mean``, ``sd`` (None for one run),
+        ``n``); ``model`` (list of float, the fitted model at each point, or None: the
+        points are then drawn against their number); optional ``target`` (float).
+    title : str
+    """
+    fig, axes = _panels(len(panels), 4.8, 4.2)
+    for ax, p in zip(axes, panels):
+        groups = p["groups"]
+        model = p.get("model")
+        xs = np.asarray(model, float) if model is not None else np.arange(1, len(groups) + 1, dtype=float)
+        for x, g in zip(xs, groups):
+            ax.plot([x] * len(g["y"]), g["y"], ".", color="0.55", ms=4)
+        means = np.array([g["mean"] for g in groups], float)
+        sds = np.array([g["sd"] if g["sd"] is not None else 0.0 for g in groups], float)
+        ax.plot([], [], ".", color="0.55", label="runs")
+        ax.errorbar(xs, means, yerr=sds, fmt="o", ms=5, capsize=4, color="tab:blue",
+                    label="mean ± SD of the replicates")
+        if model is not None:
+            lo = float(np.nanmin(np.concatenate([xs, means - sds])))
+            hi = float(np.nanmax(np.concatenate([xs, means + sds])))
+            pad = 0.05 * max(hi - lo, 1e-9)
+            ax.plot([lo - pad, hi + pad], [lo - pad, hi + pad], "-", color="0.3", lw=1, label="measured = model")
+            ax.set_xlabel(f"fitted model at the design point, {p['label']}")
+        else:
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+            ax.set_xlabel("design point")
+        if p.get("target") is not None:
+            ax.axhline(p["target"], color="tab:green", ls="--", lw=1.2, label=f"target {p['target']:.4g}")
+        ax.set_ylabel(f"measured {p['label']}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="x-small", loc="upper left")
     if title:
         fig.suptitle(title)
     return fig

@@ -11,12 +11,17 @@ output directory:
     The step summary (state, DEM runs, calibrated values, verdicts) and the final
     calibrated-parameter table.
 ``<step>_*.csv``
-    Per step: ``design`` (design points and responses), ``fixed``, ``fit_<index>_statistics``,
+    Per step: ``design`` (design points and responses), ``replicates_centre`` (a step with
+    replicated design points: the replicate SD of every index at the design centre),
+    ``fixed``, ``fit_<index>_statistics``,
     ``fit_<index>_coefficients``, ``fit_<index>_anova`` (response surfaces), ``solution``,
     ``targets``, ``roots``, ``level_set``, ``verification_<index>_stats``,
     ``verification_<index>_pairs``, ``failed_runs``, ``adaptive_history``.
-``fig_<step>_calibration.png``, ``fig_<step>_verification.png``, ``fig_<step>_adaptive.png``, ``fig_pile.png``
-    The figures (see :mod:`doe_straw.report.figures`).
+``fig_<step>_calibration.png``, ``fig_<step>_replicates.png``, ``fig_<step>_verification.png``,
+``fig_<step>_adaptive.png``, ``fig_pile.png``
+    The figures (see :mod:`doe_straw.report.figures`); with replicates, a one-factor
+    calibration figure shows the mean ± SD of the replicates at each design point, and for
+    two factors or more ``fig_<step>_replicates.png`` shows them against the fitted model.
 ``pile_<run_key>.npz``, ``pile_angles.csv``
     The sphere positions of the re-run verification pile (a cache: a second report reuses
     them instead of running the pile again) and its directional angles.
@@ -31,6 +36,14 @@ verification statistics of :func:`doe_straw.stats.verify`, failed runs and warni
 they took.  Fitted curves and surfaces are evaluated from the stored coefficients (coded
 units) for polynomial surrogates; a Gaussian process, whose fitted state is not stored, is
 re-fitted to the step's stored runs with the step's surrogate options.
+
+Replicate scatter comes from the same design rows: the distinct complete runs at the same
+factor values (the repeats of a point on their seeds, the points a design places more than
+once) are one design point's replicates (:func:`replicate_groups`).  A step with any
+replicated point gets a table of each index's sample standard deviation (ddof = 1) at the
+design centre (the centre points of a CCD, else the design point nearest the centre in
+coded units) beside the SD pooled over every replicated point, and error bars (mean ± SD)
+on its design/fit figures.
 
 The store keeps macro indices, not particle positions, so the angle-of-repose figure re-runs
 one verification run of the lifting-cylinder step (the first repeat of the first case; a
@@ -64,7 +77,8 @@ import pandas as pd
 
 from ..errors import ConfigError, DataError, DoeStrawError
 
-__all__ = ["write_report", "load_report_data", "build_report", "ReportData", "StepData", "unit_of", "fmt"]
+__all__ = ["write_report", "load_report_data", "build_report", "ReportData", "StepData", "unit_of", "fmt",
+           "replicate_groups"]
 
 
 # =================================================================================================
@@ -365,6 +379,75 @@ def _design_xy(result: Mapping, names: list[str], index: str) -> tuple[np.ndarra
     return np.array(X, float).reshape(-1, len(names)), np.array(y, float)
 
 
+def _location(row: Mapping, names: list[str]) -> tuple:
+    """A design point's place in the factor space: its factor values, 10 significant digits."""
+    return tuple(float(f"{float(row[n]):.10g}") for n in names)
+
+
+def replicate_groups(result: Mapping, names: list[str], index: str) -> list[dict]:
+    """The distinct complete design runs with a finite ``index``, grouped by design point.
+
+    Runs at the same factor values are replicates: the repeats of a point (its seeds) and
+    the points a design places more than once (the centre points of a CCD).
+
+    Parameters
+    ----------
+    result : mapping
+        A step result (``design.rows`` as stored).
+    names : list of str
+        The step's factor keys.
+    index : str
+        A response index of the test.
+
+    Returns
+    -------
+    list of dict, one per design point (in the order of the design rows)
+        ``values`` (factor -> value, actual units), ``coded`` (factor -> coded value),
+        ``y`` (list of float, the runs' values, index units), ``n``, ``mean`` and ``sd``
+        (sample standard deviation, ddof = 1; None for fewer than 2 runs).
+    """
+    groups: dict[tuple, dict] = {}
+    seen = set()
+    for row in (result.get("design") or {}).get("rows") or []:
+        loc = _location(row, names)
+        g = groups.setdefault(loc, {"values": dict(zip(names, loc)),
+                                    "coded": {n: row.get(f"{n}_coded") for n in names}, "y": []})
+        key = row.get("run_key")
+        if key in seen:          # identical runs of a deterministic test count once
+            continue
+        seen.add(key)
+        v = (row.get("indices") or {}).get(index)
+        if row.get("state") == "complete" and _is_num(v) and math.isfinite(float(v)):
+            g["y"].append(float(v))
+    out = []
+    for g in groups.values():
+        y = g["y"]
+        g.update(n=len(y), mean=float(np.mean(y)) if y else None,
+                 sd=float(np.std(y, ddof=1)) if len(y) >= 2 else None)
+        out.append(g)
+    return out
+
+
+def _has_replicates(result: Mapping, names: list[str], indices: Sequence[str]) -> bool:
+    """Whether some design point of the step has two or more runs with a value of some index."""
+    return any(g["n"] >= 2 for idx in indices for g in replicate_groups(result, names, idx))
+
+
+def _centre_group(groups: list[dict]) -> dict | None:
+    """The design point at the centre (coded 0: the centre points of a CCD), else the one nearest it."""
+    best, dist = None, math.inf
+    for g in groups:
+        c = [g["coded"][n] for n in g["coded"]]
+        if not all(_is_num(x) for x in c):
+            continue
+        d = float(np.sqrt(np.sum(np.square(np.asarray(c, float)))))
+        if d < dist - 1e-12:
+            best, dist = g, d
+    if best is not None:
+        best = {**best, "distance_coded": dist}
+    return best
+
+
 def _predictor(result: Mapping, index: str, names: list[str]):
     """(predict(X) -> (mean, std or None), note) for one target response of a step."""
     fit = (result.get("fit") or {}).get(index) or {}
@@ -425,7 +508,8 @@ def _runs_sentence(sd: StepData) -> str:
     if sd.step.calibrates:
         d = (sd.result or {}).get("design") or {}
         pts = d.get("n_points")
-        parts.append(f"{nd} design run(s)" + (f" for {pts} design point(s) x {sd.step.repeats} repeat(s)"
+        reps = int((sd.result or {}).get("repeats") or sd.step.repeats)
+        parts.append(f"{nd} design run(s)" + (f" for {pts} design point(s) x {reps} repeat(s)"
                                               if pts is not None else ""))
     if sd.step.verification is not None:
         parts.append(f"{nv} verification run(s)")
@@ -514,6 +598,96 @@ def _design_block(w: _Writer, sd: StepData, slug: str) -> str:
     return "<h3>Design and responses</h3>\n" + w.table(
         f"{slug}_design", rows, cols, f"{_design_text(sd)}: design points (actual and coded units) and the "
         f"measured responses", note=note)
+
+
+def _step_indices(r: Mapping) -> list[str]:
+    """The target indices, then every other numeric index the step's design runs recorded."""
+    indices = [t["index"] for t in r.get("targets") or []]
+    for row in (r.get("design") or {}).get("rows") or []:
+        for k, v in (row.get("indices") or {}).items():
+            if k not in indices and _is_num(v):
+                indices.append(k)
+    return indices
+
+
+def _replicate_block(w: _Writer, sd: StepData, slug: str) -> str:
+    """Replicate scatter of a step with replicated design points: the SD of every index at the
+    design centre (table), and for two factors or more the means ± SD against the model."""
+    r = sd.result or {}
+    names = sd.step.factor_names
+    indices = _step_indices(r)
+    if not names or not indices or not _has_replicates(r, names, indices):
+        return ""
+    targets = {t["index"] for t in r.get("targets") or []}
+    rows, steady = [], []
+    for idx in indices:
+        groups = replicate_groups(r, names, idx)
+        c = _centre_group(groups)
+        if c is None:
+            continue
+        rep_groups = [g for g in groups if g["n"] >= 2]
+        df = sum(g["n"] - 1 for g in rep_groups)
+        pooled = (math.sqrt(sum((g["n"] - 1) * g["sd"] ** 2 for g in rep_groups) / df) if df else None)
+        scale = max([1.0] + [abs(g["mean"]) for g in rep_groups])
+        if idx not in targets and (pooled is None or pooled <= 1e-9 * scale):
+            steady.append(idx)   # its replicates agree (to rounding): not a noisy index
+            continue
+        rows.append({"index": idx, "unit": unit_of(idx), "point": ", ".join(f"{n} = {fmt(v, 'g6')}"
+                                                                             for n, v in c["values"].items()),
+                     "distance": c["distance_coded"], "n": c["n"], "mean": c["mean"], "sd": c["sd"],
+                     "cv": (100.0 * c["sd"] / abs(c["mean"]) if c["sd"] is not None and c["mean"] else None),
+                     "pooled": pooled, "df": df, "n_points": len(rep_groups)})
+    if not rows:
+        return ""
+    repeats = int(r.get("repeats") or sd.step.repeats)      # as the step ran
+    why = (f"{repeats} repeat(s) per design point, each on its own seed"
+           + (" (the default for a test with a random fill)" if sd.step.random_fill and not sd.step.repeats_given
+              else "")
+           if repeats > 1 else "replicated design points")
+    out = ["<h3>Replicate scatter</h3>",
+           f"<p>{_e(why[:1].upper() + why[1:])}: runs at the same factor values differ only by their seed, and "
+           f"their spread is the scatter of one DEM run (pure error). The design centre is the centre point(s) of "
+           f"the design, or the design point nearest the centre in coded units.</p>",
+           w.table(f"{slug}_replicates_centre", rows, [
+               Col("index", "index", "text"), Col("unit", "unit", "text"), Col("point", "design centre (-)", "text"),
+               Col("distance", "distance from the centre (coded)"), Col("n", "runs at the centre", "int"),
+               Col("mean", "mean at the centre", "g6"), Col("sd", "replicate SD at the centre"),
+               Col("cv", "CV at the centre (%)", "pct"),
+               Col("pooled", "pooled replicate SD, all replicated points"), Col("df", "df of the pooled SD", "int"),
+               Col("n_points", "replicated points", "int")],
+               "Replicate scatter of each noisy index at the design centre (sample SD, index units), from the "
+               "stored runs",
+               note=(f"replicates agree to rounding, not shown: {', '.join(steady)}" if steady else ""))]
+    if len(names) >= 2:
+        fig = _replicate_figure(r, sd, names)
+        if fig is not None:
+            out.append(w.figure(f"fig_{slug}_replicates", fig,
+                                f"{sd.name}: measured mean ± SD of the replicate runs at each design point against "
+                                f"the fitted model"))
+    return "\n".join(out)
+
+
+def _replicate_figure(r: Mapping, sd: StepData, names: list[str]):
+    """:func:`~doe_straw.report.figures.replicates_figure` of the step's target indices (None
+    when no design run gave a value)."""
+    from . import figures
+
+    panels = []
+    for t in r.get("targets") or []:
+        idx = t["index"]
+        groups = [g for g in replicate_groups(r, names, idx) if g["n"]]
+        if not groups:
+            continue
+        try:
+            pred, _ = _predictor(r, idx, names)
+            model = pred(np.array([[g["values"][n] for n in names] for g in groups], float))[0]
+        except (DoeStrawError, ValueError, KeyError):
+            model = None
+        panels.append({"label": label(idx), "groups": groups,
+                       "model": None if model is None else [float(x) for x in model], "target": t.get("value")})
+    if not panels:
+        return None
+    return figures.replicates_figure(panels, f"{sd.name}: replicate scatter at the design points")
 
 
 def _fit_block(w: _Writer, sd: StepData, slug: str) -> str:
@@ -641,8 +815,12 @@ def _calibration_figure(w: _Writer, sd: StepData, slug: str) -> tuple[str, list[
         for idx, pred in preds.items():
             m, s = pred(x[:, None])
             t = targets[idx]
+            reps = [g for g in replicate_groups(r, names, idx) if g["n"] >= 2]
             curves.append({"label": label(idx), "x": x, "mean": m, "std": s, "points_x": Xd[idx][0][:, 0],
                            "points_y": Xd[idx][1], "target": t["value"],
+                           "replicates": ({"x": [g["values"][names[0]] for g in reps],
+                                           "mean": [g["mean"] for g in reps], "sd": [g["sd"] for g in reps],
+                                           "n": [g["n"] for g in reps]} if reps else None),
                            "target_label": f"target {fmt(t['value'], 'g6')} {unit_of(idx)}",
                            "roots": inv.get("roots") if len(preds) == 1 else None,
                            "predicted": (inv.get("predicted") or {}).get(idx)})
@@ -878,6 +1056,7 @@ def _step_section(w: _Writer, sd: StepData) -> str:
     if sd.adaptive is not None:
         out.append(_adaptive_block(w, sd, slug))
     out.append(_design_block(w, sd, slug))
+    out.append(_replicate_block(w, sd, slug))
     out.append(_fit_block(w, sd, slug))
     out.append(_calibration_block(w, sd, slug))
     out.append(_verification_block(w, sd, slug))

@@ -7,12 +7,14 @@ options, runs it on any backend and reads the macro indices the physical test me
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 
+from backends import detmath
 from backends.result import RunResult
 from backends.scene import Scene
 from ..errors import ConfigError
@@ -227,10 +229,12 @@ def jitter_bodies(bodies, seed: int, max_angle_deg: float, axis: str = "vertical
     rng = np.random.default_rng(seed)
     out = []
     for b in bodies:
-        phi = rng.uniform(0, 2 * np.pi)
-        ang = np.radians(max_angle_deg) * rng.uniform(-1, 1)
-        ax = np.array([np.cos(phi), np.sin(phi), 0.0]) if axis == "horizontal" else np.array([0.0, 0.0, 1.0])
-        dq = np.concatenate([[np.cos(ang / 2)], np.sin(ang / 2) * ax])
+        # detmath's sine and cosine: the same jitter on every CPU (NumPy's and the C library's
+        # transcendental functions round differently by instruction set)
+        phi = float(rng.uniform(0, 2 * np.pi))
+        ang = math.radians(max_angle_deg) * float(rng.uniform(-1, 1))
+        ax = np.array([detmath.cos(phi), detmath.sin(phi), 0.0]) if axis == "horizontal" else np.array([0.0, 0.0, 1.0])
+        dq = np.concatenate([[detmath.cos(ang / 2)], detmath.sin(ang / 2) * ax])
         w1, x1, y1, z1 = dq
         w2, x2, y2, z2 = b.quaternion
         q = (w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,

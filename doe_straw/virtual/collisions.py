@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from backends import detmath
 from backends.result import axis_angle_quaternion
 from backends.scene import Body, PlaneWall, Record, Scene, Stage, sphere_template
 from .base import Option, VirtualTest, refined_peak, register
@@ -184,16 +185,16 @@ class PipeCollisionTest(VirtualTest):
                               f"{opts['pipe_height_mm']} mm does not hold a straw of {material.length_mm} x "
                               f"{material.diameter_mm} mm.")
         Rc = R - r
-        th_c = math.asin(r / Rc)                  # resting against the end wall at x = 0
-        z_rest = -Rc * math.cos(th_c)
-        cos0 = math.cos(th_c) - H / Rc
+        th_c = detmath.asin(r / Rc)               # resting against the end wall at x = 0
+        z_rest = -Rc * detmath.cos(th_c)
+        cos0 = detmath.cos(th_c) - H / Rc
         if cos0 <= 0:
             from ..errors import ConfigError
 
             raise ConfigError(f"option 'release_height_mm' of test 'pipe-collision': {opts['release_height_mm']} "
                               f"mm is above the top of the quarter pipe ({(Rc * math.cos(th_c)) * 1e3:.1f} mm).")
-        th0 = math.acos(cos0)
-        pos = (Rc * math.sin(th0), 0.0, -Rc * cos0)
+        th0 = detmath.acos(cos0)
+        pos = (Rc * detmath.sin(th0), 0.0, -Rc * cos0)
         pipe = arc_channel_mesh("pipe", material.wall.name, R, 0.0, 90.0, opts["pipe_width_mm"] * 1e-3,
                                 opts["pipe_height_mm"] * 1e-3, n_segments=_n_facets(90.0, opts))
         # the end wall is a wall of its own: its force is recorded separately, and its
@@ -282,11 +283,11 @@ class PairCollisionTest(VirtualTest):
         Rc = R - r
         # the striker meets the resting straw (centres 2 r apart) at theta_c < 0, h_c above
         # the lowest point; release it H above that position
-        th_c = 2.0 * math.asin(min(1.0, r / Rc))
-        h_c = Rc * (1.0 - math.cos(th_c))
+        th_c = 2.0 * detmath.asin(min(1.0, r / Rc))
+        h_c = Rc * (1.0 - detmath.cos(th_c))
         cos0 = 1.0 - (H + h_c) / Rc
-        th0 = -math.acos(cos0)
-        striker = Body("straw", (Rc * math.sin(th0), 0.0, -Rc * cos0), AXIS_Y)
+        th0 = -detmath.acos(cos0)
+        striker = Body("straw", (Rc * detmath.sin(th0), 0.0, -Rc * cos0), AXIS_Y)
         struck = Body("straw", (0.0, 0.0, -Rc), AXIS_Y)
         pipe = arc_channel_mesh("pipe", material.wall.name, R, -90.0, 90.0, opts["pipe_width_mm"] * 1e-3,
                                 opts["pipe_height_mm"] * 1e-3, n_segments=_n_facets(180.0, opts))

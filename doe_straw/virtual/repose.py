@@ -42,6 +42,20 @@ def _fill_region_height(n: int, body_volume_m3: float, area_m2: float, solid_fra
     return n * body_volume_m3 / (solid_fraction * area_m2)
 
 
+# smallest accepted ratio of the heap's top to the apex of the cone through its fitted flanks
+# (doe_straw.aor, "Cone check").  Closed form: a cone rounded at the top down to the upper edge
+# of the flank window (the top 20 % of the height, the most rounding the flank fit leaves out)
+# has h / H = 1 / (0.8 + 0.2 (1 + cos a) / cos a): 0.81 at 30 deg, 0.79 at 40, 0.76 at 50, 0.71
+# at 60 deg; a truncated cone with a flat top of radius r_top on a base of radius R has
+# h / H = 1 - r_top / R, 0.7 for a plateau 0.3 of the base diameter across.  Measured on the
+# Numba engine (8 views; docs/validation.md, section 4.5): heaps that slumped into cones
+# 0.75-0.83 (250 straws, 60 x 35 mm tube; 400 straws, 80 x 40 mm at mu_s 0.2, mu_r 0.02; 600
+# straws, 80 x 70 mm), heaps with a flat top 3-4 straw lengths across 0.55-0.67 (400
+# straws in the 80 x 40 mm tube at mu_s 0.4 and 0.6: a fill of about 34 mm, lower than the
+# 41 mm a 46 deg cone needs on the 40 mm radius)
+MIN_APEX_RATIO = 0.7
+
+
 @register
 class LiftingCylinderTest(VirtualTest):
     """Steel tube on a base disc, filled with straw, lifted at a slow uniform speed.
@@ -49,20 +63,47 @@ class LiftingCylinderTest(VirtualTest):
     Stages: ``fill`` (straw dropped from a loose random fill inside the tube and a guide
     tube above it, until at rest), ``strike`` (the guide above the rim is moved away, as the
     excess is struck off), ``lift`` (the tube rises by its height plus 10 mm at
-    ``lift_speed_m_s``), ``settle`` (until at rest).  The angle of repose is the mean of the
-    heap's flank angles in four perpendicular directions, from the positions of the spheres
-    left on the disc; what falls off the disc lands on a floor 50 mm below and is lost.
-    ``profile_method`` chooses the profiles: ``slabs`` (default; sections through the disc
-    centre) or ``silhouettes`` (the envelope over the whole depth in two perpendicular side
-    views, what a photo of the physical pile shows; see :mod:`doe_straw.aor`).
-    The tube is modelled as its inner surface (the 2 mm wall thickness does not touch the
-    straw).
+    ``lift_speed_m_s``), ``settle`` (until at rest).  The angle of repose is measured from the
+    positions of the spheres left on the disc; what falls off the disc lands on a floor 50 mm
+    below and is lost.  The tube is modelled as its inner surface (the 2 mm wall thickness does
+    not touch the straw).
+
+    ``profile_method`` chooses how the heap is measured (:mod:`doe_straw.aor`):
+
+    * ``views`` (default): silhouettes from ``n_views`` side views at azimuths
+      ``k * 180 / n_views`` deg, as an experimenter walking round the pile with a camera
+      photographs it (:func:`doe_straw.aor.angle_from_views`): ``2 n_views`` flanks facing
+      directions ``180 / n_views`` deg apart, the angle their mean.
+    * ``silhouettes``: the two perpendicular side views (views along 0 and 90 deg, four
+      flanks).
+    * ``slabs``: sections through the disc centre in the four perpendicular directions of the
+      BRIEF.
+
+    Indices: ``angle_of_repose_deg`` (mean over the flanks), ``angle_of_repose_sd_deg``
+    (their sample standard deviation), ``angle_of_repose_se_deg`` (the within-pile standard
+    error of the mean, ``sd / sqrt(n_eff)`` with the effective number of independent flanks
+    from their circular autocorrelation; module notes of :mod:`doe_straw.aor`),
+    ``angle_of_repose_n_flanks``, and ``angle_of_repose_{0,90,180,270}_deg``: the flank that
+    faces that direction (degrees counter-clockwise from +x) when it is among the measured
+    flanks, NaN otherwise.  All four are present for ``slabs``, ``silhouettes`` and ``views``
+    with an even ``n_views``; with an odd ``n_views`` the flanks face ``90 + j * 180 / n_views``
+    deg and only 90 and 270 are among them.  ``retained_fraction`` is the fraction of the
+    bodies left on the disc.
+
+    A heap that is not a cone is not measured as one: when its highest point is below
+    ``min_apex_ratio`` of the apex of the cone through its fitted flanks
+    (:func:`doe_straw.aor.require_cone`; the default 0.7 refuses a flat top wider than 0.3 of
+    the base diameter and accepts a cone rounded down to the flank window at up to 60 deg,
+    see :data:`MIN_APEX_RATIO`) the analysis raises :class:`doe_straw.errors.DataError`.
     """
 
     name = "lifting-cylinder"
+    # many-view silhouettes by default, standard deviation and standard error, cone check
+    version = "2"
     summary = "straw-straw friction and rolling friction: angle of repose after lifting a filled tube"
     indices = ("angle_of_repose_deg", "angle_of_repose_0_deg", "angle_of_repose_90_deg",
-               "angle_of_repose_180_deg", "angle_of_repose_270_deg", "retained_fraction")
+               "angle_of_repose_180_deg", "angle_of_repose_270_deg", "angle_of_repose_sd_deg",
+               "angle_of_repose_se_deg", "angle_of_repose_n_flanks", "retained_fraction")
     options = (
         Option("tube_inner_diameter_mm", 100.0, "inner diameter of the tube (= base disc diameter), mm", 10.0, 2000.0),
         Option("tube_height_mm", 65.0, "height of the tube, mm", 5.0, 2000.0),
@@ -73,11 +114,19 @@ class LiftingCylinderTest(VirtualTest):
         Option("n_spheres", 0, "spheres per straw (0: the material default)", 0, 200),
         Option("seed", 0, "seed of the random fill", 0, 2**31 - 1),
         Option("profile_bin_mm", 0.0, "bin width of the surface profiles, mm (0: the mean sphere diameter; "
-               "silhouettes: a tenth of the mean sphere radius); a finer bin for a pile only a few straws "
-               "across", 0.0, 100.0),
-        Option("profile_method", "slabs", "surface profiles: 'slabs' (sections through the centre in four "
-               "directions) or 'silhouettes' (two perpendicular side views, as a camera sees the pile)",
-               choices=("slabs", "silhouettes")),
+               "views and silhouettes: a tenth of the mean sphere radius); a finer bin for a pile only a few "
+               "straws across", 0.0, 100.0),
+        Option("profile_method", "views", "surface profiles: 'views' (n_views side views all round the pile, "
+               "as a camera carried round it sees it), 'silhouettes' (two perpendicular side views) or "
+               "'slabs' (sections through the centre in four directions)",
+               choices=("views", "silhouettes", "slabs")),
+        # 8 views: 16 flanks 22.5 deg apart, the four perpendicular ones among them; on seven
+        # small Numba piles the effective number of independent flanks was 4-8 at 4 views,
+        # 4-10 at 8 and 4-13 at 16 (nearby views share the spheres on their outlines)
+        Option("n_views", 8, "side views of profile_method 'views', at azimuths k x 180 / n_views deg", 1, 180),
+        Option("min_apex_ratio", MIN_APEX_RATIO, "smallest accepted ratio of the heap's top to the apex of the "
+               "cone through its fitted flanks; below it the heap is not a cone and no angle is given "
+               "(0: no check)", 0.0, 1.0),
     )
 
     def build(self, material, params, opts):
@@ -114,17 +163,31 @@ class LiftingCylinderTest(VirtualTest):
             meta={"base_centre_xy_m": (0.0, 0.0), "base_z_m": 0.0, "base_radius_m": R},
         )
 
-    @staticmethod
-    def measure_pile(centres_m, radii_m, base_radius_m: float, opts):
+    @classmethod
+    def measure_pile(cls, centres_m, radii_m, base_radius_m: float, opts):
         """The angle of repose of the spheres on the disc, by the test's profile options
-        (``profile_method``, ``profile_bin_mm``); a :class:`doe_straw.aor.ReposeResult`."""
-        from ..aor import angle_from_positions, angle_from_silhouettes
+        (``profile_method``, ``n_views``, ``profile_bin_mm``), after the cone check
+        (``min_apex_ratio``); a :class:`doe_straw.aor.ReposeResult`.
 
-        bin_m = float(opts.get("profile_bin_mm", 0.0) or 0.0) * 1e-3 or None
-        if opts.get("profile_method", "slabs") == "silhouettes":
-            return angle_from_silhouettes(centres_m, radii_m, base_z_m=0.0, bin_width_m=bin_m)
-        return angle_from_positions(centres_m, radii_m, base_centre_m=(0.0, 0.0), base_z_m=0.0,
-                                    base_radius_m=base_radius_m, bin_width_m=bin_m)
+        Options missing from ``opts`` take the test's defaults.  Raises
+        :class:`doe_straw.errors.DataError` for a heap that is not a cone.
+        """
+        from ..aor import angle_from_positions, angle_from_silhouettes, angle_from_views, require_cone
+
+        known = {o.name: o for o in cls.options}
+        opt = {n: (o.parse(opts[n], cls.name) if n in opts else o.default) for n, o in known.items()}
+        bin_m = float(opt["profile_bin_mm"] or 0.0) * 1e-3 or None
+        method = opt["profile_method"]
+        if method == "views":
+            res = angle_from_views(centres_m, radii_m, n_views=int(opt["n_views"]), base_z_m=0.0,
+                                   bin_width_m=bin_m)
+        elif method == "silhouettes":
+            res = angle_from_silhouettes(centres_m, radii_m, base_z_m=0.0, bin_width_m=bin_m)
+        else:
+            res = angle_from_positions(centres_m, radii_m, base_centre_m=(0.0, 0.0), base_z_m=0.0,
+                                       base_radius_m=base_radius_m, bin_width_m=bin_m)
+        require_cone(res, float(opt["min_apex_ratio"]), test_name=cls.name, option_name="min_apex_ratio")
+        return res
 
     def analyse(self, scene, result, opts):
         c, r, _ = result.sphere_positions_m(scene.templates)
@@ -134,8 +197,13 @@ class LiftingCylinderTest(VirtualTest):
         body_z = result.final_positions_m[:, 2]
         res = self.measure_pile(c[keep], r[keep], R, opts)
         out = {"angle_of_repose_deg": res.angle_deg}
-        for d, a in res.directional_deg.items():
-            out[f"angle_of_repose_{int(round(float(d)))}_deg"] = a
+        # the flanks facing the four perpendicular directions, where they were measured
+        for d in (0, 90, 180, 270):
+            hit = [a for f, a in res.directional_deg.items() if abs((float(f) - d + 180.0) % 360.0 - 180.0) < 1e-6]
+            out[f"angle_of_repose_{d}_deg"] = hit[0] if hit else math.nan
+        out["angle_of_repose_sd_deg"] = res.std_deg if res.n_flanks > 1 else math.nan
+        out["angle_of_repose_se_deg"] = res.se_deg
+        out["angle_of_repose_n_flanks"] = float(res.n_flanks)
         out["retained_fraction"] = float(np.mean(body_z > -0.005)) if n_bodies else math.nan
         return out
 
@@ -153,12 +221,27 @@ class SidePlateTest(VirtualTest):
     of the slope left behind, from the sphere positions: the profile of the free surface
     from the back wall to the toe of what flowed out onto the floor (one slope; see
     :meth:`analyse`).
+
+    The slope is measured in ``n_strips`` strips of equal width across the box
+    (:func:`doe_straw.aor.angle_from_slope_strips`), as photos taken at several places along
+    the box would show it: one profile and one flank line per strip, ``angle_of_repose_deg``
+    their mean, ``angle_of_repose_sd_deg`` their sample standard deviation,
+    ``angle_of_repose_se_deg = sd / sqrt(n_strips)`` (a lower bound: a straw can lie across two
+    strips) and ``angle_of_repose_n_strips``.  The default 4 strips are 10 mm wide in the
+    default 40 mm box of 10 mm straw: one straw length and nearly two straw diameters, so every
+    profile bin of a strip still holds straw at the surface; in the boxes scaled to long straw
+    (``W = 2 L``) they are half a straw length wide.  The strips next to the side walls are
+    included: the walls are part of the box the slope stands in, and a photo through them
+    shows those strips.
     """
 
     name = "side-plate"
-    version = "2"   # straw count from the aspect-dependent solid fraction; no-outflow check
+    # version 2: straw count from the aspect-dependent solid fraction; no-outflow check.
+    # version 3: the slope measured in strips across the box width
+    version = "3"
     summary = "validation for other straw lengths: slope left in a box after lifting its side plate"
-    indices = ("angle_of_repose_deg", "retained_fraction")
+    indices = ("angle_of_repose_deg", "angle_of_repose_sd_deg", "angle_of_repose_se_deg",
+               "angle_of_repose_n_strips", "retained_fraction")
     options = (
         Option("straw_length_mm", 10.0, "length of the straw segments, mm", 2.0, 500.0),
         Option("box_length_mm", 0.0, "box length in the flow direction, mm (0: max(80, 4 x length))", 0.0, 5000.0),
@@ -173,6 +256,8 @@ class SidePlateTest(VirtualTest):
         Option("n_spheres", 0, "spheres per straw (0: default for the length)", 0, 500),
         Option("seed", 0, "seed of the random fill", 0, 2**31 - 1),
         Option("profile_bin_mm", 0.0, "bin width of the slope profile, mm (0: the mean sphere diameter)", 0.0, 100.0),
+        Option("n_strips", 4, "strips across the box width, each measured as one slope profile; the angle is "
+               "their mean", 1, 50),
     )
 
     @staticmethod
@@ -217,10 +302,11 @@ class SidePlateTest(VirtualTest):
         )
 
     def analyse(self, scene, result, opts):
-        from ..aor import angle_from_positions_slope
+        from ..aor import angle_from_slope_strips
 
         c, r, _ = result.sphere_positions_m(scene.templates)
         Lb = scene.meta["box_length_m"]
+        W = scene.meta["box_width_m"]
         # the free surface runs on past the lifted plate onto the floor outside: the profile
         # takes all of it, so that the toe and top windows of the fit are fractions of the
         # whole slope.  Cut at the plate (as before), the fit window lay in the upper, curved
@@ -233,8 +319,20 @@ class SidePlateTest(VirtualTest):
                 f"x = {Lb * 1e3:.4g} mm): the slope left is the fill's own surface. The bed held "
                 f"above the lifted plate; lift the plate higher (option lift_height_mm) or fill "
                 f"less (fill_height_mm, n_straws).")
-        res = angle_from_positions_slope(c[keep], r[keep], flow_direction=(1.0, 0.0, 0.0),
-                                         bin_width_m=opts.get("profile_bin_mm", 0.0) * 1e-3 or None)
+        n_strips = int(opts.get("n_strips", 4))
+        try:
+            # the lateral coordinate of flow direction +x is y; the strips span the box width
+            res = angle_from_slope_strips(c[keep], r[keep], lateral_range_m=(-W / 2, W / 2), n_strips=n_strips,
+                                          flow_direction=(1.0, 0.0, 0.0),
+                                          bin_width_m=opts.get("profile_bin_mm", 0.0) * 1e-3 or None)
+        except DataError as exc:
+            raise DataError(
+                f"side-plate: the slope in {n_strips} strips of {W / n_strips * 1e3:.3g} mm across the "
+                f"{W * 1e3:.4g} mm box could not be measured: {exc} Use fewer, wider strips (option "
+                f"n_strips) or a finer profile (profile_bin_mm).") from None
         body_x = result.final_positions_m[:, 0]
         return {"angle_of_repose_deg": res.angle_deg,
+                "angle_of_repose_sd_deg": res.std_deg,
+                "angle_of_repose_se_deg": res.se_deg,
+                "angle_of_repose_n_strips": float(res.n_strips),
                 "retained_fraction": float(np.mean(body_x <= Lb)) if result.n_bodies else math.nan}
