@@ -329,10 +329,71 @@ def test_verification_problems(tmp_path):
     p = one(edit("      repeats: 3\n      compare:\n        - {index: rebound_height_mm",
                  "      repeats: 3\n      compare:\n        - {index: rebound_mm"), tmp_path)
     assert p.path == "steps[0].verification.compare[0].index"
+    # the measured set means are an independent sample, not pairs of the runs: 3 sets and 2
+    # seeded repeats is a valid (Welch) comparison
     text = GOOD + ("    verification:\n      repeats: 2\n      compare:\n"
                    "        - {index: angle_of_repose_deg, measurement: lifting_cylinder.angle_of_repose_deg}\n")
+    path = tmp_path / "c.yaml"
+    path.write_text(text)
+    ver = load_campaign(path).step("mu_2").verification
+    assert ver.repeats == 2 and ver.compare[0].measured == [[34.17, 33.35, 32.92]]
+    # a significance level whose 1 - 2 alpha interval is empty
+    p = one(edit("      repeats: 3\n      compare:", "      repeats: 3\n      alpha: 0.5\n      compare:"), tmp_path)
+    assert p.path == "steps[0].verification.alpha" and "must be in (0, 0.5)" in p.message
+
+
+SLOPE_STEP = """\
+  - name: mu_r1
+    test: slope
+    options: {start_distance_mm: 100, incline_deg: 30}
+    factors:
+      straw-steel.rolling_friction: [0.15, 0.325]
+    design: {type: sweep, levels: 8}
+    targets:
+      - {index: rolling_distance_mm, measurement: slope.rolling_distance_mm}
+    verification:
+      repeats: 3
+      compare:
+        - {index: rolling_distance_mm, COMPARED, tolerance: 10.0}
+"""
+
+
+def test_a_deterministic_verification_with_one_measured_value_cannot_be_tested(tmp_path):
+    # the slope twin has no pose jitter and no random fill: 3 repeats are one run, and one
+    # measured value against one run leaves no sample to estimate a scatter from
+    text = GOOD + SLOPE_STEP.replace("COMPARED", "value: 150.4")
     p = one(text, tmp_path)
-    assert "is a list of 3 repeat values" in p.message and "set verification repeats to 3 (now 2)" in p.message
+    assert p.path == "steps[2].verification.compare[0]"
+    assert p.message == ("the comparison of rolling_distance_mm has one case with one measured value and one "
+                         "distinct simulated run (the test is deterministic: its 3 repeats are one run); a test "
+                         "needs two values on one side (a sample to estimate the scatter from): add cases, compare "
+                         "with a list of measured repeat values, or (for a test with pose jitter or a random fill) "
+                         "raise verification repeats")
+
+
+def test_deterministic_cases_run_once_per_verification_case(tmp_path):
+    from doe_straw.campaign.steps import plan_verification
+
+    path = tmp_path / "c.yaml"
+    path.write_text(GOOD + SLOPE_STEP.replace("COMPARED", "measurement: slope.rolling_distance_mm"))
+    campaign = load_campaign(path)
+    e_s, mu_2, mu_r1 = campaign.steps
+    info = {"name": "mock", "version": "test", "options": {}}
+    # the slope: no pose jitter (jitter_axis None) and no random fill -> one run for 3 repeats
+    assert mu_r1.jitter_axis is None and not mu_r1.random_fill and mu_r1.deterministic()
+    assert mu_r1.verification.repeats == 3 and mu_r1.planned_verification_runs == 1
+    plan = plan_verification(campaign, mu_r1, dict(campaign.base_parameters), info)
+    assert [(p.point, p.repeat, p.spec.seed) for p in plan] == [(1, 0, 0)]
+    # the drop test: pose jitter about a horizontal axis, 3 heights x 3 seeded repeats
+    assert e_s.jitter_axis == "horizontal" and not e_s.deterministic() and e_s.planned_verification_runs == 9
+    plan = plan_verification(campaign, e_s, dict(campaign.base_parameters), info)
+    assert len({p.key for p in plan}) == len(plan) == 9
+    # resolved options with no jitter make the drop deterministic (a campaign file cannot set
+    # the common option pose_jitter_deg; the rule is there for callers that resolve it)
+    assert e_s.deterministic({**e_s.resolved_options, "pose_jitter_deg": 0.0})
+    assert e_s.verification_runs_per_case({**e_s.resolved_options, "pose_jitter_deg": 0.0}) == 1
+    # the pile: a seeded random fill is never deterministic
+    assert mu_2.random_fill and not mu_2.deterministic()
 
 
 def test_verification_only_step_needs_verification(tmp_path):

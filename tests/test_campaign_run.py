@@ -178,6 +178,20 @@ def test_mock_campaign_end_to_end(tmp_path, capsys):
     ver = e_s["verification"]["compare"]["rebound_height_mm"]
     assert [pr["measured"] for pr in ver["pairs"]] == [5.33, 9.17, 12.96]
     assert {"t", "p", "relative_error_percent", "equivalent", "tost_p"} <= set(ver["stats"])
+    # three heights: one row per case (its distinct runs against its measured value), and the
+    # paired test of the three case differences
+    assert ver["scope"] == "cases" and ver["stats"]["method"] == "paired-tost" and ver["stats"]["n"] == 3
+    assert all(pr["n_simulated"] == 3 and pr["n_measured"] == 1 for pr in ver["pairs"])
+    assert {"ci_low", "ci_high", "ci_level", "power", "repeats_for_80_power", "paired"} <= set(ver["stats"])
+    # one case, three jittered runs against the three measured set means: Welch
+    mu1 = steps["mu_1"]["result"]["verification"]["compare"]["sliding_angle_deg"]
+    assert mu1["scope"] == "case" and mu1["stats"]["method"] == "welch-tost"
+    assert (mu1["stats"]["n_simulated"], mu1["stats"]["n_measured"]) == (3, 3)
+    # the slope twin is deterministic: its 3 verification repeats are one run
+    mur1 = steps["mu_r1"]["result"]["verification"]
+    assert mur1["cases"][0]["deterministic"] is True and mur1["cases"][0]["n_runs"] == 1
+    assert mur1["compare"]["rolling_distance_mm"]["stats"]["method"] == "one-sample-tost"
+    assert steps["mu_r1"]["runs_total"] == 8 + 1
     # later steps ran with the calibrated values of earlier ones
     assert steps["mu_2"]["result"]["fixed"]["straw-steel.rolling_friction"] == {
         "value": p["straw-steel.rolling_friction"], "from": "mu_r1"}
@@ -197,6 +211,65 @@ def test_mock_campaign_end_to_end(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert set(out) >= {"steps", "parameters"} and out["parameters"] == p
     assert set(out["steps"]["e_s"]) >= {"state", "runs_done", "runs_total", "result"}
+
+
+DETERMINISTIC_CAMPAIGN = """
+name: slope-verification
+backend: mock
+steps:
+  - name: mu_r1
+    test: slope
+    options: {start_distance_mm: 100, incline_deg: 30}
+    factors: {straw-steel.rolling_friction: [0.15, 0.325]}
+    design: {type: sweep, levels: 8}
+    targets:
+      - {index: rolling_distance_mm, measurement: slope.rolling_distance_mm}
+    verification:
+      repeats: 3
+      compare:
+        - {index: rolling_distance_mm, measurement: slope.rolling_distance_mm, tolerance: 10.0}
+"""
+
+
+def test_a_deterministic_step_is_verified_by_the_one_sample_test(tmp_path, capsys):
+    from doe_straw.stats import verify
+
+    (tmp_path / "c.yaml").write_text(DETERMINISTIC_CAMPAIGN)
+    campaign = load_campaign(tmp_path / "c.yaml")
+    step = campaign.step("mu_r1")
+    assert step.deterministic() and step.planned_verification_runs == 1
+    status = run_campaign(campaign, progress=False)
+    s = status["steps"]["mu_r1"]
+    assert s["state"] == "complete" and s["runs_total"] == s["runs_done"] == 8 + 1
+    ver = s["result"]["verification"]
+    assert ver["repeats"] == 3 and len(ver["cases"]) == 1
+    case = ver["cases"][0]
+    assert case["deterministic"] is True and case["n_runs"] == 1 and len(case["runs"]) == 1
+    assert case["runs"][0]["seed"] == 0
+    with Store(campaign.store_path) as store:
+        links = [ln for ln in store.step_links(campaign.name, "mu_r1") if ln["phase"] == "verification"]
+    assert [(ln["point"], ln["repeat"]) for ln in links] == [(1, 0)]       # stored links = planned runs
+    entry = ver["compare"]["rolling_distance_mm"]
+    st = entry["stats"]
+    measured = [149.21, 151.46, 150.42]
+    assert entry["scope"] == "case"
+    assert st["method"] == "one-sample-tost" and st["reference"] == "simulated"
+    assert (st["n_simulated"], st["n_measured"], st["df"]) == (1, 3, 2)
+    sim = case["runs"][0]["indices"]["rolling_distance_mm"]
+    # the same numbers as the statistics called directly on one run and the three set means
+    direct = verify([sim], measured, tolerance=10.0, alpha=0.05)
+    for k in ("t", "p", "tost_p", "ci_low", "ci_high", "power", "equivalent", "repeats_for_80_power"):
+        assert st[k] == pytest.approx(direct[k], rel=1e-12), k
+    assert st["paired"] is None and st["repeats_for_80_power"] in (1, None)
+    # the pairs are honest: one row, one simulated value (no copies of it), the three set means
+    (row,) = entry["pairs"]
+    assert row["simulated_values"] == [sim] and row["measured_values"] == measured
+    assert row["n_simulated"] == 1 and row["stats"]["method"] == "one-sample-tost"
+    # status shows the method, the interval and the power
+    assert cli(["status", str(tmp_path / "c.yaml")]) == 0
+    out = capsys.readouterr().out
+    assert "verification rolling_distance_mm: one-sample-tost, 1 simulated vs 3 measured" in out
+    assert "90 % CI" in out and "power" in out
 
 
 def test_status_before_any_run(tmp_path):

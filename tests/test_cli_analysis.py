@@ -235,29 +235,68 @@ def test_invert_bad_input(capsys, sweep_results):
 
 
 # --- verify --------------------------------------------------------------------------------------
-def test_verify_json(capsys):
+def test_verify_json_two_lists_is_welch(capsys):
     sim, meas = [33.76, 34.04, 32.43], [34.17, 33.35, 32.92]
     code, out, err = run(capsys, "verify", "--simulated", "33.76,34.04,32.43",
                          "--measured", "34.17,33.35,32.92", "--tolerance", "1.0", "--json")
     assert code == 0, err
     d = json.loads(out)
-    ref = stats.ttest_rel(sim, meas)
+    # seeded simulated repeats and measured set means are independent samples: Welch's test
+    ref = stats.ttest_ind(sim, meas, equal_var=False)
+    assert d["method"] == "welch-tost" and d["n_simulated"] == d["n_measured"] == 3
     assert d["t"] == pytest.approx(ref.statistic) and d["p"] == pytest.approx(ref.pvalue)
+    assert d["df"] == pytest.approx(ref.df)
     assert d["mean_difference"] == pytest.approx(-0.07)
     assert d["significant"] is False and d["equivalent"] is False and "tost_p" in d
-    assert d["relative_error_percent"] == pytest.approx(np.mean(np.abs(np.subtract(sim, meas)) / meas) * 100)
-    code, out, _ = run(capsys, "verify", "--simulated", "1,2,3", "--measured", "1,2,3", "--json")
+    assert d["relative_error_percent"] == pytest.approx(0.07 / np.mean(meas) * 100)
+    assert d["ci_level"] == pytest.approx(0.9) and d["ci_low"] < -0.07 < d["ci_high"]
+    assert {"ci95_low", "ci95_high", "power", "power_limit", "repeats_for_80_power", "measured_for_80_power",
+            "power_note", "tost_p_lower", "tost_p_upper"} <= set(d)
+    assert d["repeats_for_80_power"] is None                    # 3 measured values: 80 % not reachable
+    # the paired t-test by position is still reported, under "paired"
+    rel = stats.ttest_rel(sim, meas)
+    assert d["paired"]["t"] == pytest.approx(rel.statistic) and d["paired"]["p"] == pytest.approx(rel.pvalue)
+    code, out, _ = run(capsys, "verify", "--simulated", "33.76,34.04,32.43", "--measured", "34.17,33.35,32.92")
+    assert code == 0 and "welch-tost" in out and "not significant" in out and "90 % CI" in out
+
+
+def test_verify_json_one_simulated_value_is_one_sample(capsys):
+    code, out, err = run(capsys, "verify", "--simulated", "35.1", "--measured", "34.17,33.35,32.92",
+                         "--tolerance", "1.0", "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    ref = stats.ttest_1samp([34.17, 33.35, 32.92], 35.1)
+    assert d["method"] == "one-sample-tost" and d["reference"] == "simulated"
+    assert (d["n_simulated"], d["n_measured"], d["df"]) == (1, 3, 2)
+    assert d["t"] == pytest.approx(-ref.statistic) and d["p"] == pytest.approx(ref.pvalue)
+    assert d["equivalent"] is False and d["paired"] is None and d["repeats_for_80_power"] is None
+    assert d["measured_for_80_power"] >= 4
+    code, out, _ = run(capsys, "verify", "--simulated", "35.1", "--measured", "34.17,33.35,32.92",
+                       "--tolerance", "1.0")
+    assert code == 0 and "one-sample t-test (the simulated value as a constant)" in out and "power" in out
+
+
+def test_verify_paired_flag_and_nan_as_null(capsys):
+    code, out, _ = run(capsys, "verify", "--simulated", "33.76,34.04,32.43", "--measured", "34.17,33.35,32.92",
+                       "--paired", "--json")
+    d = json.loads(out)
+    ref = stats.ttest_rel([33.76, 34.04, 32.43], [34.17, 33.35, 32.92])
+    assert code == 0 and d["method"] == "paired-tost" and d["t"] == pytest.approx(ref.statistic)
+    code, out, _ = run(capsys, "verify", "--simulated", "1,2,3", "--measured", "1,2,3", "--paired", "--json")
     d = json.loads(out)
     assert d["t"] is None and d["p"] is None and "equivalent" not in d          # NaN -> null
-    code, out, _ = run(capsys, "verify", "--simulated", "33.76,34.04,32.43", "--measured", "34.17,33.35,32.92")
-    assert code == 0 and "paired t-test" in out and "not significant" in out
+    code, out, _ = run(capsys, "verify", "--simulated", "2,2,2", "--measured", "2.5", "--tolerance", "1", "--json")
+    d = json.loads(out)
+    assert d["t"] is None and d["tost_p"] is None and d["equivalent"] is False and d["power"] is None
 
 
 @pytest.mark.parametrize("argv, expected_code, fragment", [
-    (["verify", "--simulated", "1,2", "--measured", "1,2,3"], 1, "2 simulated and 3 measured"),
+    (["verify", "--simulated", "1,2", "--measured", "1,2,3", "--paired"], 1, "2 simulated and 3 measured"),
     (["verify", "--simulated", "1,x", "--measured", "1,2"], 1, "--simulated takes comma-separated numbers"),
-    (["verify", "--simulated", "1", "--measured", "1"], 1, "at least 2 pairs"),
+    (["verify", "--simulated", "1", "--measured", "1"], 1, "needs 2 values or more on one side"),
+    (["verify", "--simulated", "1", "--measured", "1", "--paired"], 1, "at least 2 pairs"),
     (["verify", "--simulated", "1,2", "--measured", "1,3", "--tolerance", "0"], 1, "--tolerance"),
+    (["verify", "--simulated", "1,2", "--measured", "1,3", "--alpha", "0.6"], 1, "--alpha must be a number in (0, 0.5)"),
     (["verify", "--simulated", "1,2"], 2, "--measured"),
 ])
 def test_verify_bad_input(capsys, argv, expected_code, fragment):

@@ -179,10 +179,22 @@ def test_mock_campaign_report(mock_report):
     assert "The solution is not a point." in text
     assert len(pd.read_csv(out / "mu_2_level_set.csv")) > 20
     assert "fig_mu_2_calibration.png" in page.refs and "fig_e_s_calibration.png" in page.refs
-    # verification: t-test, relative error and the equivalence verdict
-    assert "paired t-test: no significant difference" in text and "equivalent within ±1.5: yes" in text
+    # verification: the unpaired test (seeded piles against measured set means), its interval,
+    # the equivalence verdict and its power
+    assert ("Welch's t-test and TOST (unpaired, unequal variances): no significant difference" in text
+            and "equivalent within ±1.5: yes" in text)
     vstats = pd.read_csv(out / "mu_2_verification_angle_of_repose_deg_stats.csv").set_index("statistic")["value"]
     assert vstats["equivalent"] in ("True", True) and "relative error (%)" in vstats.index
+    assert {"method", "90 % CI, low (deg)", "95 % CI, high (deg)", "power of the TOST (true difference 0)",
+            "simulated repeats for 80 % power"} <= set(vstats.index)
+    stored_v = load_report_data(campaign).steps[4].result["verification"]["compare"]["angle_of_repose_deg"]["stats"]
+    assert float(vstats["90 % CI, low (deg)"]) == pytest.approx(stored_v["ci_low"], rel=1e-9)
+    # the deterministic slope step: one run against the measured set means, the one-sample test
+    assert "one-sample t-test and TOST against the single simulated value (a deterministic test)" in text
+    rows = pd.read_csv(out / "mu_r1_verification_rolling_distance_mm_pairs.csv")
+    assert len(rows) == 1 and rows.loc[0, "simulated runs"] == 1 and rows.loc[0, "measured values"] == 3
+    # several drop heights: the paired test of the case differences
+    assert "paired t-test and TOST of the 3 case differences" in text
     assert "fig_mu_2_verification.png" in page.refs
     # the final parameter table: every calibrated value, as in `doe-straw status`
     status = campaign_status(campaign)

@@ -182,6 +182,7 @@ class Step:
     min_runs: int | None = None
     seeded: bool = False                    # the test takes a ``seed`` option
     random_fill: bool = False               # ... that seeds a random fill of its scene: noisy indices
+    jitter_axis: str | None = "vertical"    # the test's pose-jitter axis (None: no pose jitter)
     options_ok: bool = True
     n_terms: int = 0
     min_fit_runs: int = 0
@@ -196,6 +197,26 @@ class Step:
     @property
     def factor_names(self) -> list[str]:
         return [f[0] for f in self.factors]
+
+    def deterministic(self, options: Mapping | None = None) -> bool:
+        """Whether runs of this step's test with ``options`` (resolved; default: the step's)
+        are one run whatever their seed: the test takes no seed, or its scene has no seeded
+        random fill and no pose jitter (the test's ``jitter_axis`` is None, or
+        ``pose_jitter_deg`` is 0).  Its verification repeats are then one run per case.
+        """
+        opts = self.resolved_options if options is None else options
+        if not self.seeded:
+            return True
+        if self.random_fill:
+            return False
+        return self.jitter_axis is None or not float(opts.get("pose_jitter_deg", 0.0) or 0.0) > 0.0
+
+    def verification_runs_per_case(self, options: Mapping) -> int:
+        """Distinct runs of a verification case: 1 for a deterministic case
+        (:meth:`deterministic`), else ``verification.repeats``."""
+        if self.verification is None:
+            return 0
+        return 1 if self.deterministic(options) else self.verification.repeats
 
 
 @dataclass
@@ -820,6 +841,7 @@ def _step(v: _Validator, raw, path, position, material, meas, params, earlier: l
     scene = _check_scene(v, test, material, params, fixed, resolved, path + ("options",)) if options_ok else None
     # replicates where the indices scatter: the default repeats of a seeded random fill
     step.random_fill = seeded and _has_random_fill(test, material, params, resolved, scene)
+    step.jitter_axis = test.jitter_axis
     step.repeats = repeats if repeats is not None else default_repeats(step.random_fill)
 
     if calibrates:
@@ -828,8 +850,9 @@ def _step(v: _Validator, raw, path, position, material, meas, params, earlier: l
         step.verification = _run(_verification, v, s["verification"], path + ("verification",), step, test,
                                  material, meas, params)
         if step.verification is not None:
-            n_cases = len({json.dumps(o, sort_keys=True) for o in step.verification.options})
-            step.planned_verification_runs = n_cases * (step.verification.repeats if seeded else 1)
+            # distinct cases; a deterministic case is one run however many repeats are asked
+            distinct = {json.dumps(o, sort_keys=True): o for o in step.verification.options}
+            step.planned_verification_runs = sum(step.verification_runs_per_case(o) for o in distinct.values())
     return step
 
 
@@ -1389,8 +1412,9 @@ def _verification(v: _Validator, value, path, step: Step, test, material, meas, 
             _check_scene(v, test, material, params, step.fixed, r, cp)
     repeats = _run(v.integer, vm.get("repeats", 1), path + ("repeats",), 1) or 1
     alpha = _run(v.number, vm.get("alpha", 0.05), path + ("alpha",)) or 0.05
-    if not 0.0 < alpha < 1.0:
-        v.err(path + ("alpha",), f"must be in (0, 1); got {alpha:g}")
+    if not 0.0 < alpha < 0.5:
+        v.err(path + ("alpha",), f"must be in (0, 0.5) (the equivalence test's confidence interval has level "
+                                 f"1 - 2 alpha); got {alpha:g}")
     if not ok:
         raise _Invalid
     compares = []
@@ -1400,13 +1424,19 @@ def _verification(v: _Validator, value, path, step: Step, test, material, meas, 
             v.fail(path + ("compare",), f"must be a non-empty list {{index, measurement, match, tolerance}}; "
                                         f"got {_kind(raw_c)}")
         for i, c in enumerate(raw_c):
-            cmp = _run(_compare, v, c, path + ("compare", i), test, resolved, repeats, meas)
+            n_sim = [1 if step.deterministic(r) else repeats for r in resolved]
+            cmp = _run(_compare, v, c, path + ("compare", i), test, resolved, repeats, n_sim, meas)
             if cmp is not None:
                 compares.append(cmp)
     return Verification(cases=cases, options=resolved, repeats=repeats, compare=compares, alpha=alpha)
 
 
-def _compare(v: _Validator, c, path, test, resolved: list[dict], repeats: int, meas) -> Compare:
+def _compare(v: _Validator, c, path, test, resolved: list[dict], repeats: int, n_sim: list[int], meas) -> Compare:
+    """One compared index; ``n_sim`` is the number of distinct simulated values per case (1 for
+    a deterministic case).  The measured values of a case (a number, or a list of repeat-set
+    values) are compared with its simulated runs as an independent sample, so a list need
+    not be as long as the repeats; the comparison must be testable: two cases or more, or one
+    case with two values on one side."""
     c = v.mapping(c, path, COMPARE_KEYS, "a mapping {index, measurement | value, match, tolerance}")
     idx = v.string(c.get("index"), path + ("index",)) if "index" in c else None
     if idx is None:
@@ -1431,18 +1461,18 @@ def _compare(v: _Validator, c, path, test, resolved: list[dict], repeats: int, m
         if src != "value":
             source = src[0]
         per_case = [val] * len(resolved)   # the same number, or the same list of repeat values, for every case
-    n_pairs = 0
     for i, m in enumerate(per_case):
-        if isinstance(m, list):
-            if len(m) != repeats:
-                v.fail(path, f"the measured {idx} of case {i} is a list of {len(m)} repeat values, so it pairs "
-                             f"with the runs by repeat: set verification repeats to {len(m)} (now {repeats})")
-            n_pairs += len(m)
-        else:
-            n_pairs += 1
-    if n_pairs < 2:
-        v.fail(path, f"the comparison of {idx} has {n_pairs} pair of simulated and measured values; a paired "
-                     f"test needs at least 2: add cases, or compare with a list of repeat values")
+        if isinstance(m, list) and not m:
+            v.fail(path, f"the measured {idx} of case {i} is an empty list; give a number or a list of numbers")
+    if len(per_case) == 1:
+        m, k = per_case[0], n_sim[0]
+        n_meas = len(m) if isinstance(m, list) else 1
+        if n_meas < 2 and k < 2:
+            why = (f" (the test is deterministic: its {repeats} repeats are one run)" if repeats > 1 else "")
+            v.fail(path, f"the comparison of {idx} has one case with one measured value and one distinct simulated "
+                         f"run{why}; a test needs two values on one side (a sample to estimate the scatter "
+                         f"from): add cases, compare with a list of measured repeat values, or (for a test with "
+                         f"pose jitter or a random fill) raise verification repeats")
     tol = c.get("tolerance")
     if tol is not None:
         tol = v.number(tol, path + ("tolerance",), "a number > 0 (in the units of the index)")

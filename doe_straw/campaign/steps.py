@@ -15,9 +15,11 @@ in order.  For each step:
    :func:`doe_straw.inversion.invert` for the factor values that hit the targets (a level
    set when there are fewer targets than factors, with the rule that picked the reported
    point);
-3. verification: the cases, each ``repeats`` times, with the calibrated parameters;
-   :func:`doe_straw.stats.verify` (paired t-test, relative error, equivalence test) per
-   compared index;
+3. verification: the cases, each ``repeats`` times (a deterministic case once), with the
+   calibrated parameters; per compared index and case :func:`doe_straw.stats.verify` of
+   the simulated runs against the measured values as independent samples (Welch's or the
+   one-sample t-test and equivalence test, with power), and across several cases the
+   paired test of the case differences (:func:`analyse_verification`);
 4. the step result (a JSON dict, layout in ``docs/campaigns.md``) goes to the store.
 
 An adaptive step (``design: {type: adaptive, ...}``) replaces 2. by
@@ -50,7 +52,8 @@ from .config import Campaign, FromStep, Step, material_to_dict
 from .runner import RunSpec, load_plugins, make_backend, make_executor, new_owner, run_batch
 from .store import STATES, Store
 
-__all__ = ["run_campaign", "campaign_status", "StepFailed", "plan_design", "plan_verification"]
+__all__ = ["run_campaign", "campaign_status", "StepFailed", "plan_design", "plan_verification",
+           "verification_summary"]
 
 
 class StepFailed(DoeStrawError, RuntimeError):
@@ -99,10 +102,14 @@ def plan_design(campaign: Campaign, step: Step, base: dict, backend: dict) -> li
 
 
 def plan_verification(campaign: Campaign, step: Step, params: dict, backend: dict) -> list[PlannedRun]:
+    """``verification.repeats`` runs per case, repeat *r* on ``seed + r``; a deterministic case
+    (:meth:`~doe_straw.campaign.config.Step.deterministic`: no seeded random fill, no pose
+    jitter) is one run (repeat 0, the case's own seed), since its repeats would be the same
+    run under different seeds."""
     out = []
     ver = step.verification
     for c, opts0 in enumerate(ver.options):
-        for r in range(ver.repeats):
+        for r in range(step.verification_runs_per_case(opts0)):
             opts = dict(opts0)
             if step.seeded:
                 opts["seed"] = int(opts0.get("seed", 0)) + r
@@ -196,8 +203,33 @@ def analyse_design(step: Step, plan: list[PlannedRun], runs: dict) -> dict:
     return {"fit": fits, "fit_runs": n_used, "inversion": inv.to_dict(), "calibrated": calibrated}
 
 
+def _measured_list(measured) -> list[float]:
+    return [float(x) for x in measured] if isinstance(measured, list) else [float(measured)]
+
+
 def analyse_verification(step: Step, plan: list[PlannedRun], runs: dict) -> dict:
-    """Pairs of simulated and measured values per compared index, and their statistics."""
+    """Per compared index and case the simulated and the measured values and their tests.
+
+    Per case, the simulated sample is the case's distinct completed runs (one value per run
+    key: a deterministic case is one run) and the measured sample its measured values (the
+    repeat-set values of a list, or one number).  They are independent samples, not pairs
+    (seed *k* has nothing to do with set *k*), so :func:`doe_straw.stats.verify` tests them
+    unpaired: Welch's t-test and TOST with two values or more on both sides, the one-sample
+    test when one side is a single value (a deterministic simulation, or one measured
+    number taken as exact); a case with one value on each side has no test of its own.
+
+    Several cases (drop heights, straw lengths) are combined by the paired test of the case
+    differences (mean simulated minus mean measured, one per case) against 0: the cases are
+    the replicates of the model's error and the pairing is real (both sides of a case share
+    its options); each case counts once, however many runs it has.  That test is the
+    entry's ``stats``; with one case ``stats`` is the case's own test.  ``all_cases_equivalent``
+    is the intersection-union verdict of the per-case equivalence tests (every case
+    equivalent at level alpha, which needs no multiplicity correction: Berger 1982), None
+    when a case has no test (or its test is undefined: no scatter on either side).
+
+    References: Berger, R. L. (1982). Multiparameter hypothesis testing and acceptance
+    sampling. Technometrics 24, 295-300.
+    """
     from ..stats import verify
 
     ver = step.verification
@@ -207,38 +239,65 @@ def analyse_verification(step: Step, plan: list[PlannedRun], runs: dict) -> dict
     cases = []
     for c in sorted(by_case):
         ps = sorted(by_case[c], key=lambda p: p.repeat)
-        cases.append({"case": c, "options": ver.cases[c - 1],
+        opts = ver.options[c - 1]
+        cases.append({"case": c, "options": ver.cases[c - 1], "deterministic": step.deterministic(opts),
+                      "n_runs": len({p.key for p in ps}),
                       "runs": [{"repeat": p.repeat, "seed": p.spec.seed, "run_key": p.key,
                                 "state": runs[p.key]["state"], "indices": runs[p.key]["indices"]} for p in ps]})
     compare = {}
     warnings_out = []
     for cmp in ver.compare:
-        pairs = []
-        for c, case in enumerate(cases):
-            sims = [(r["indices"] or {}).get(cmp.index) if r["state"] == "complete" else None for r in case["runs"]]
-            measured = cmp.measured[c]
-            if isinstance(measured, list):
-                for r, (s, m) in enumerate(zip(sims, measured)):
-                    if _finite(s):
-                        pairs.append({"case": case["case"], "repeat": r, "simulated": float(s), "measured": float(m)})
+        rows = []
+        for case in cases:
+            seen, sims = set(), []
+            for r in case["runs"]:
+                v = (r["indices"] or {}).get(cmp.index) if r["state"] == "complete" else None
+                if r["run_key"] not in seen and _finite(v):
+                    seen.add(r["run_key"])
+                    sims.append(float(v))
+            meas = _measured_list(cmp.measured[case["case"] - 1])
+            row: dict[str, Any] = {
+                "case": case["case"], "deterministic": case["deterministic"],
+                "n_simulated": len(sims), "n_measured": len(meas),
+                "simulated": float(np.mean(sims)) if sims else None, "measured": float(np.mean(meas)),
+                "simulated_values": sims, "measured_values": meas,
+                "difference": float(np.mean(sims) - np.mean(meas)) if sims else None,
+                "relative_error_percent": (abs(float(np.mean(sims)) - float(np.mean(meas))) / abs(float(np.mean(meas)))
+                                           * 100.0 if sims and np.mean(meas) else None),
+                "stats": None,
+            }
+            if not sims:
+                row["error"] = "no completed run"
+            elif len(sims) < 2 and len(meas) < 2:
+                row["error"] = "one simulated and one measured value: no test of its own"
             else:
-                good = [float(s) for s in sims if _finite(s)]
-                if good:
-                    pairs.append({"case": case["case"], "repeat": None, "simulated": float(np.mean(good)),
-                                  "measured": float(measured), "n_repeats": len(good)})
-        for p in pairs:
-            p["relative_error_percent"] = (abs(p["simulated"] - p["measured"]) / abs(p["measured"]) * 100.0
-                                           if p["measured"] else None)
-        entry: dict[str, Any] = {"source": cmp.source, "tolerance": cmp.tolerance, "pairs": pairs, "stats": None}
-        if len(pairs) >= 2:
-            try:
-                entry["stats"] = verify([p["simulated"] for p in pairs], [p["measured"] for p in pairs],
-                                        tolerance=cmp.tolerance, alpha=ver.alpha)
-            except DoeStrawError as exc:
-                entry["error"] = str(exc)
-        else:
-            entry["error"] = f"only {len(pairs)} pair(s) of simulated and measured {cmp.index}; the test needs 2"
-            warnings_out.append(f"verification of {cmp.index}: {entry['error']}")
+                try:
+                    row["stats"] = verify(sims, meas, tolerance=cmp.tolerance, alpha=ver.alpha)
+                except DoeStrawError as exc:
+                    row["error"] = str(exc)
+            rows.append(row)
+        entry: dict[str, Any] = {"source": cmp.source, "tolerance": cmp.tolerance, "pairs": rows, "stats": None,
+                                 "scope": None, "all_cases_equivalent": None}
+        usable = [r for r in rows if r["simulated"] is not None]
+        try:
+            if len(rows) >= 2 and len(usable) >= 2:
+                entry["stats"] = verify([r["simulated"] for r in usable], [r["measured"] for r in usable],
+                                        tolerance=cmp.tolerance, alpha=ver.alpha, paired=True)
+                entry["scope"] = "cases"
+            elif len(usable) == 1 and usable[0]["stats"] is not None:
+                # one case (or one case left with completed runs): its own test
+                entry["stats"] = usable[0]["stats"]
+                entry["scope"] = "case"
+            else:
+                entry["error"] = (rows[0].get("error") if len(rows) == 1 else
+                                  f"only {len(usable)} case(s) with a completed run; the test across cases needs 2")
+        except DoeStrawError as exc:
+            entry["error"] = str(exc)
+        if cmp.tolerance is not None and rows and all(r["stats"] is not None and _finite(r["stats"]["tost_p"])
+                                                      for r in rows):
+            entry["all_cases_equivalent"] = all(bool(r["stats"]["equivalent"]) for r in rows)
+        if entry["stats"] is None:
+            warnings_out.append(f"verification of {cmp.index}: {entry.get('error')}")
         compare[cmp.index] = entry
     failed = _failed_list(plan, runs, "verification")
     if failed:
@@ -424,6 +483,36 @@ def _run_adaptive(campaign, step: Step, store: Store, executor, owner, info, bas
 
 
 # --- the campaign ------------------------------------------------------------------------------------
+def _g(x, spec: str = ".4g") -> str:
+    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
+
+
+def verification_summary(entry: dict) -> str:
+    """One line for a compared index of a step result (``verification.compare[index]``):
+    the method and sample sizes, the mean difference with its ``1 - 2 alpha`` interval, the
+    equivalence verdict and the power (the log of ``run`` and the text of ``status``)."""
+    st = entry.get("stats")
+    if not st:
+        return f"no statistics ({entry.get('error') or 'not run'})"
+    if entry.get("scope") == "cases":
+        what = f"{st['method']} across {st['n']} cases (case mean differences)"
+    else:
+        what = f"{st['method']}, {st['n_simulated']} simulated vs {st['n_measured']} measured"
+    text = (f"{what}: mean difference {_g(st['mean_difference'])} ({_g(st['ci_level'] * 100, '.0f')} % CI "
+            f"{_g(st['ci_low'])} to {_g(st['ci_high'])}), relative error {_g(st['relative_error_percent'], '.3g')} %, "
+            f"t-test p = {_g(st['p'], '.3g')}")
+    if "equivalent" in st:
+        text += (f"; equivalent within ±{st['tolerance']:g}: {'yes' if st['equivalent'] else 'no'} "
+                 f"(TOST p = {_g(st['tost_p'], '.3g')}, power {_g(st.get('power'), '.2f')}")
+        reps = st.get("repeats_for_80_power")
+        if st["method"] != "paired-tost":
+            text += f", repeats for 80 %: {reps if reps is not None else 'not reachable'}"
+        text += ")"
+        if entry.get("all_cases_equivalent") is not None and entry.get("scope") == "cases":
+            text += f"; every case equivalent: {'yes' if entry['all_cases_equivalent'] else 'no'}"
+    return text
+
+
 def _say(log, text: str) -> None:
     if log is not None:
         log(text)
@@ -555,14 +644,8 @@ def _run_step(campaign, step: Step, store: Store, executor, owner, info, calibra
             result["failed_runs"] += ver["failed_runs"]
             result["warnings"] += ver["warnings"]
             for idx, entry in ver["compare"].items():
-                st = entry.get("stats")
-                if st:
-                    eq = "" if "equivalent" not in st else (
-                        f", equivalent within {st['tolerance']:g}: {'yes' if st['equivalent'] else 'no'}"
-                        f" (TOST p = {st['tost_p']:.3g})")
-                    _say(log, f"step {step.name}: verification of {idx}: n = {st['n']}, mean difference "
-                              f"{st['mean_difference']:.4g}, relative error {st['relative_error_percent']:.3g} %, "
-                              f"paired t-test p = {st['p']:.3g}{eq}")
+                if entry.get("stats"):
+                    _say(log, f"step {step.name}: verification of {idx}: {verification_summary(entry)}")
         for f in result["failed_runs"]:
             _say(log, f"step {step.name}: {f['phase']} point {f['point']} failed: {f['error_type']}: {f['message']}")
     except StepFailed as exc:

@@ -65,14 +65,20 @@ def register(subparsers) -> None:
     p.set_defaults(func=_run_invert)
 
     p = subparsers.add_parser(
-        "verify", help="paired t-test, relative error and equivalence test",
-        description="Compare simulated with measured values of verification runs (paired).",
+        "verify", help="Welch / one-sample t-test, equivalence test (TOST) and its power",
+        description="Compare simulated with measured values of verification runs as independent samples: "
+        "Welch's t-test and TOST when both lists hold 2 values or more, a one-sample test when one is a "
+        "single value (a deterministic simulation); --paired for values that are real pairs.",
     )
-    p.add_argument("--simulated", required=True, metavar="V1,V2,...", help="simulated values")
-    p.add_argument("--measured", required=True, metavar="V1,V2,...", help="measured values, same order")
+    p.add_argument("--simulated", required=True, metavar="V1[,V2,...]",
+                   help="simulated values (one per distinct run; one value for a deterministic test)")
+    p.add_argument("--measured", required=True, metavar="V1[,V2,...]",
+                   help="measured values (e.g. the means of the repeat sets)")
     p.add_argument("--tolerance", type=float, default=None, metavar="T",
-                   help="equivalence margin (data units) for the TOST")
-    p.add_argument("--alpha", type=float, default=0.05, help="significance level (default 0.05)")
+                   help="equivalence margin (data units) for the TOST and its power")
+    p.add_argument("--alpha", type=float, default=0.05, help="significance level in (0, 0.5) (default 0.05)")
+    p.add_argument("--paired", action="store_true",
+                   help="the lists are real pairs in the same order (e.g. one value per case): paired tests")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_run_verify)
 
@@ -342,20 +348,38 @@ def _run_verify(args) -> int:
     meas = _floats(args.measured, "--measured")
     if args.tolerance is not None and not (math.isfinite(args.tolerance) and args.tolerance > 0):
         raise ConfigError(f"--tolerance must be a positive number. Got {args.tolerance!r} instead.")
+    if not (math.isfinite(args.alpha) and 0.0 < args.alpha < 0.5):
+        raise ConfigError(f"--alpha must be a number in (0, 0.5) (the equivalence test's interval has level "
+                          f"1 - 2 alpha). Got {args.alpha!r} instead.")
+    if not args.paired and len(sim) < 2 and len(meas) < 2:
+        raise ConfigError(f"--simulated and --measured hold one value each ({sim[0]:g} and {meas[0]:g}); a test "
+                          f"needs 2 values or more on one side.")
     from doe_straw.stats import verify
 
-    out = verify(sim, meas, tolerance=args.tolerance, alpha=args.alpha)
+    out = verify(sim, meas, tolerance=args.tolerance, alpha=args.alpha, paired=args.paired)
     if args.json:
         sys.stdout.write(dump_json(out) + "\n")
         return 0
+    names = {"welch-tost": "Welch's t-test (unpaired, unequal variances)",
+             "one-sample-tost": f"one-sample t-test (the {out['reference']} value as a constant)",
+             "paired-tost": "paired t-test"}
     lines = [
-        f"n = {out['n']} pairs, mean difference (simulated - measured) = {_fmt(out['mean_difference'])}",
-        f"paired t-test: t = {_fmt(out['t'])}, df = {out['df']}, p = {_fmt(out['p'])} -> "
+        f"method: {out['method']} - {names[out['method']]}",
+        f"n = {out['n_simulated']} simulated, {out['n_measured']} measured; mean difference (simulated - measured) "
+        f"= {_fmt(out['mean_difference'])}, standard error {_fmt(out['se_difference'])}",
+        f"{out['ci_level'] * 100:.0f} % CI {_fmt(out['ci_low'])} to {_fmt(out['ci_high'])}; "
+        f"95 % CI {_fmt(out['ci95_low'])} to {_fmt(out['ci95_high'])}",
+        f"t-test: t = {_fmt(out['t'])}, df = {_fmt(out['df'])}, p = {_fmt(out['p'])} -> "
         + ("significant" if out["significant"] else "not significant") + f" at alpha = {out['alpha']:g}",
-        f"mean relative error = {_fmt(out['relative_error_percent'])} %",
+        f"relative error = {_fmt(out['relative_error_percent'])} %",
     ]
     if "equivalent" in out:
         lines.append(f"equivalence (TOST, margin ±{out['tolerance']:g}): p = {_fmt(out['tost_p'])} -> "
                      + ("equivalent" if out["equivalent"] else "not shown equivalent"))
+        lines.append(f"power at a true difference of 0: {_fmt(out['power'])} ({out['power_note']})")
+    if out["paired"] is not None and out["method"] != "paired-tost":
+        pr = out["paired"]
+        lines.append(f"paired t-test by position (only if the positions are real pairs): t = {_fmt(pr['t'])}, "
+                     f"p = {_fmt(pr['p'])}")
     sys.stdout.write("\n".join(lines) + "\n")
     return 0

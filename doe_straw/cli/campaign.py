@@ -70,6 +70,7 @@ def cmd_run(args) -> int:
 def cmd_status(args) -> int:
     """``doe-straw status``."""
     from ..campaign import campaign_status
+    from ..campaign.steps import verification_summary
 
     campaign = _load(args.campaign)
     if campaign is None:
@@ -86,6 +87,8 @@ def cmd_status(args) -> int:
         res = s["result"] or {}
         if res.get("error"):
             print(f"      error: {res['error']}")
+        for idx, entry in ((res.get("verification") or {}).get("compare") or {}).items():
+            print(f"      verification {idx}: {verification_summary(entry)}")
         for f in res.get("failed_runs", []):
             print(f"      failed {f['phase']} point {f['point']}: {f['error_type']}: {f['message']}")
     if status["parameters"]:

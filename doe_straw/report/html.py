@@ -923,16 +923,76 @@ def _sd(vals: Sequence[float]) -> float:
     return float(np.std(vals, ddof=1)) if len(vals) >= 2 else 0.0
 
 
+_METHOD_TEXT = {"welch-tost": "Welch's t-test and TOST (unpaired, unequal variances)",
+                "one-sample-tost": "one-sample t-test and TOST",
+                "paired-tost": "paired t-test and TOST"}
+
+
+def _method_text(st: Mapping, entry: Mapping | None = None) -> str:
+    m = st.get("method")
+    if m is None:   # a result stored before the unpaired tests
+        return "paired t-test and TOST (by repeat)"
+    text = _METHOD_TEXT.get(m, str(m))
+    if entry is not None and entry.get("scope") == "cases":
+        return f"{text} of the {st.get('n')} case differences"
+    if m == "one-sample-tost":
+        text += (" against the single simulated value (a deterministic test)" if st.get("reference") == "simulated"
+                 else " against the single measured value, taken as exact")
+    return text
+
+
 def _verdict(st: Mapping | None, entry: Mapping) -> str:
     if not st:
         return entry.get("error") or "no statistics"
-    parts = [f"paired t-test: {'significant' if st.get('significant') else 'no significant'} difference "
-             f"(t = {fmt(st.get('t'))}, p = {fmt(st.get('p'), 'p')})",
+    parts = [f"{_method_text(st, entry)}: {'significant' if st.get('significant') else 'no significant'} "
+             f"difference (t = {fmt(st.get('t'))}, p = {fmt(st.get('p'), 'p')})",
              f"relative error {fmt(st.get('relative_error_percent'), 'pct')} %"]
+    if st.get("ci_low") is not None:
+        level = fmt((st.get("ci_level") or 0) * 100, "g4")
+        parts.append(f"mean difference {fmt(st.get('mean_difference'))}, {level} % "
+                     f"CI {fmt(st.get('ci_low'))} to {fmt(st.get('ci_high'))}")
     if "equivalent" in st:
         parts.append(f"equivalent within ±{fmt(st.get('tolerance'))}: {'yes' if st.get('equivalent') else 'no'} "
                      f"(TOST p = {fmt(st.get('tost_p'), 'p')})")
+        if "power" in st:
+            parts.append(f"power {fmt(st.get('power'), 'g4')}")
+    if entry.get("all_cases_equivalent") is not None and entry.get("scope") == "cases":
+        parts.append(f"every case equivalent: {'yes' if entry['all_cases_equivalent'] else 'no'}")
     return "; ".join(parts)
+
+
+def _stat_rows(st: Mapping, u: str) -> list[tuple[str, Any, str]]:
+    sizes = ([("pairs", st.get("n"), "int")] if st.get("method") == "paired-tost" else
+             [("simulated values", st.get("n_simulated"), "int"), ("measured values", st.get("n_measured"), "int")])
+    rows = [("method", _method_text(st), "text"), *sizes,
+            (f"mean simulated ({u})", st.get("mean_simulated"), "g4"),
+            (f"sd simulated ({u})", st.get("sd_simulated"), "g4"),
+            (f"mean measured ({u})", st.get("mean_measured"), "g4"),
+            (f"sd measured ({u})", st.get("sd_measured"), "g4"),
+            (f"mean difference, simulated − measured ({u})", st.get("mean_difference"), "g4"),
+            (f"standard error of the difference ({u})", st.get("se_difference"), "g4"),
+            (f"{fmt((st.get('ci_level') or 0) * 100, 'g4')} % CI, low ({u})", st.get("ci_low"), "g4"),
+            (f"{fmt((st.get('ci_level') or 0) * 100, 'g4')} % CI, high ({u})", st.get("ci_high"), "g4"),
+            (f"95 % CI, low ({u})", st.get("ci95_low"), "g4"), (f"95 % CI, high ({u})", st.get("ci95_high"), "g4"),
+            ("t", st.get("t"), "g4"), ("df", st.get("df"), "g4"), ("p (t-test)", st.get("p"), "p"),
+            (f"significant at α = {fmt(st.get('alpha'))}", st.get("significant"), "bool"),
+            ("relative error (%)", st.get("relative_error_percent"), "pct"),
+            (f"equivalence tolerance ± ({u})", st.get("tolerance"), "g4"),
+            ("p (TOST)", st.get("tost_p"), "p"), ("equivalent", st.get("equivalent"), "bool")]
+    if "power" in st:
+        reps = st.get("repeats_for_80_power")
+        rows += [("power of the TOST (true difference 0)", st.get("power"), "g4"),
+                 ("power with unlimited simulated repeats", st.get("power_limit"), "g4"),
+                 ("simulated repeats for 80 % power", reps if reps is not None else
+                  ("not reachable" if st.get("method") != "paired-tost" else None), "int"),
+                 ("measured values for 80 % power", st.get("measured_for_80_power"), "int"),
+                 ("pairs for 80 % power", st.get("pairs_for_80_power"), "int"),
+                 ("power note", st.get("power_note"), "text")]
+    pr = st.get("paired")
+    if pr and st.get("method") != "paired-tost":
+        rows += [("paired t-test by position (not a model of these data): t", pr.get("t"), "g4"),
+                 ("paired t-test by position: p", pr.get("p"), "p")]
+    return rows
 
 
 def _verification_block(w: _Writer, sd: StepData, slug: str) -> str:
@@ -943,14 +1003,21 @@ def _verification_block(w: _Writer, sd: StepData, slug: str) -> str:
         return ""
     n_cases = len(ver.get("cases") or [])
     n_ver = sd.n_runs("verification")
-    same = (f" (identical repeats of a deterministic run are one run: {n_cases * int(ver.get('repeats') or 1)} "
-            f"planned, {n_ver} distinct)" if n_ver < n_cases * int(ver.get("repeats") or 1) else "")
+    reps = int(ver.get("repeats") or 1)
+    n_det = sum(1 for c in ver.get("cases") or [] if c.get("deterministic"))
+    same = (f" ({n_det} deterministic case(s) ran once: without a random fill or pose jitter its repeats "
+            f"would be the same run)" if n_det and reps > 1 else
+            (f" (identical repeats are one run: {n_cases * reps} planned, {n_ver} distinct)"
+             if n_ver < n_cases * reps else ""))
     out = ["<h3>Verification</h3>",
            f"<p>{n_ver} run(s) with the calibrated parameters, {n_cases} case(s) x {ver.get('repeats')} "
            f"repeat(s){_e(same)}, compared with the measurements; significance level α = "
-           f"{fmt(ver.get('alpha'))}. A paired t-test with few pairs has little power, so a non-significant "
-           f"difference alone does not show agreement: the relative error and the equivalence test (two one-sided "
-           f"tests against the stated tolerance) are the informative numbers.</p>"]
+           f"{fmt(ver.get('alpha'))}. The simulated runs of a case and its measured values are independent "
+           f"samples (seed k of the simulation has nothing to do with set k of the bench), so they are compared "
+           f"unpaired: Welch's t-test and two one-sided tests (TOST) against the stated tolerance, or a one-sample "
+           f"test when one side is a single value; several cases are combined by the paired test of the case "
+           f"differences. A non-significant difference alone does not show agreement: the equivalence test, its "
+           f"confidence interval and its power are the informative numbers.</p>"]
     cases_opts = {c["case"]: c.get("options") for c in ver.get("cases") or []}
     panels = []
     for index, entry in (ver.get("compare") or {}).items():
@@ -961,32 +1028,39 @@ def _verification_block(w: _Writer, sd: StepData, slug: str) -> str:
         klass = "ok" if st and st.get("equivalent") else ("bad" if st and st.get("equivalent") is False else "warn")
         out.append(f"<h4>{_e(index)} ({_e(u)})</h4><p class=\"verdict {klass}\">{_e(verdict)}.</p>")
         if st:
-            rows = [
-                ("pairs", st.get("n"), "int"), (f"mean difference, simulated − measured ({u})", st.get("mean_difference"), "g4"),
-                (f"sd of the differences ({u})", st.get("sd_difference"), "g4"), ("t", st.get("t"), "g4"),
-                ("df", st.get("df"), "int"), ("p (paired t-test)", st.get("p"), "p"),
-                (f"significant at α = {fmt(st.get('alpha'))}", st.get("significant"), "bool"),
-                ("relative error (%)", st.get("relative_error_percent"), "pct"),
-                (f"equivalence tolerance ± ({u})", st.get("tolerance"), "g4"),
-                ("p (TOST)", st.get("tost_p"), "p"), ("equivalent", st.get("equivalent"), "bool"),
-            ]
-            srows = [{"statistic": s, "value": v} for s, v, _ in rows]
+            rows = _stat_rows(st, u)
+            srows = [{"statistic": s_, "value": v} for s_, v, _ in rows]
             fname = w.csv(f"{slug}_verification_{isl}_stats", srows, [Col("statistic", "statistic", "text"),
                                                                        Col("value", "value", "text")])
-            cells = "".join(f"<tr><th>{_e(s)}</th><td class=\"num\">{_e(fmt(v, k))}</td></tr>" for s, v, k in rows)
+            cells = "".join(f"<tr><th>{_e(s_)}</th><td class=\"num\">{_e(fmt(v, k))}</td></tr>" for s_, v, k in rows)
             out.append(f'<div class="table"><p class="caption">Verification statistics &middot; <a class="csv" '
                        f'href="{_e(fname)}">{_e(fname)}</a> &middot; source {_e(entry.get("source", ""))}</p>'
                        f'<table class="kv"><tbody>{cells}</tbody></table></div>')
-        pairs = [{**p, "options": _case_text(cases_opts.get(p["case"]))} for p in entry.get("pairs") or []]
+        pairs = []
+        for p in entry.get("pairs") or []:
+            cst = p.get("stats") or {}
+            pairs.append({**p, "options": _case_text(cases_opts.get(p["case"])),
+                          "method": cst.get("method") or p.get("error") or "", "ci_low": cst.get("ci_low"),
+                          "ci_high": cst.get("ci_high"), "tost_p": cst.get("tost_p"),
+                          "equivalent": cst.get("equivalent"), "power": cst.get("power")})
         out.append(w.table(f"{slug}_verification_{isl}_pairs", pairs, [
-            Col("case", "case", "int"), Col("options", "case options", "text"), Col("repeat", "repeat", "int"),
-            Col("simulated", f"simulated ({u})", "g6"), Col("measured", f"measured ({u})", "g6"),
-            Col("relative_error_percent", "relative error (%)", "pct")], "Simulated and measured pairs"))
+            Col("case", "case", "int"), Col("options", "case options", "text"),
+            Col("n_simulated", "simulated runs", "int"), Col("simulated", f"simulated mean ({u})", "g6"),
+            Col("n_measured", "measured values", "int"), Col("measured", f"measured mean ({u})", "g6"),
+            Col("difference", f"difference ({u})", "g4"),
+            Col("relative_error_percent", "relative error (%)", "pct"), Col("method", "test of the case", "text"),
+            Col("ci_low", f"CI low ({u})", "g4"), Col("ci_high", f"CI high ({u})", "g4"),
+            Col("tost_p", "p (TOST)", "p"), Col("equivalent", "equivalent", "bool"), Col("power", "power", "g4")],
+            "Simulated and measured values per case"))
         sims = _verification_case_values(ver, index)
         cases = []
-        for c in sorted({p["case"] for p in entry.get("pairs") or []}):
-            meas = [float(p["measured"]) for p in entry["pairs"] if p["case"] == c]
-            sim = sims.get(c) or [float(p["simulated"]) for p in entry["pairs"] if p["case"] == c]
+        for p in entry.get("pairs") or []:
+            c = p["case"]
+            meas = [float(x) for x in p.get("measured_values") or [p["measured"]]]
+            sim = (p.get("simulated_values") or sims.get(c)
+                   or ([float(p["simulated"])] if _is_num(p.get("simulated")) else []))
+            if not sim:
+                continue
             cases.append({"name": _case_text(cases_opts.get(c)) if cases_opts.get(c) else f"case {c}",
                           "measured_mean": float(np.mean(meas)), "measured_sd": _sd(meas),
                           "simulated_mean": float(np.mean(sim)), "simulated_sd": _sd(sim)})
@@ -1000,7 +1074,8 @@ def _verification_block(w: _Writer, sd: StepData, slug: str) -> str:
     if panels:
         fig = figures.verification_figure(panels, f"{sd.name}: verification, simulated vs measured (mean ± sd)")
         out.append(w.figure(f"fig_{slug}_verification", fig,
-                            f"{sd.name}: simulated against measured per case, mean ± sd of the repeats"))
+                            f"{sd.name}: simulated against measured per case, mean ± sd of the simulated runs "
+                            f"and of the measured values"))
     return "\n".join(out)
 
 
