@@ -24,6 +24,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from backends.mock import MockBackend, mock_angle_of_repose_deg
@@ -211,6 +212,55 @@ def test_mock_campaign_end_to_end(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert set(out) >= {"steps", "parameters"} and out["parameters"] == p
     assert set(out["steps"]["e_s"]) >= {"state", "runs_done", "runs_total", "result"}
+
+    # every calibrated value has its confidence interval, the same on every read of the store
+    ci = out["parameters_ci"]
+    assert set(ci) == set(p) and out["parameters_ci_level"] == 0.95
+    for k, (lo, hi) in ci.items():
+        assert lo <= p[k] * (1 + 1e-9) and p[k] <= hi * (1 + 1e-9), k
+    assert again["parameters_ci"] == status["parameters_ci"] == ci
+    mu2_ci = steps["mu_2"]["result"]["ci"]
+    assert {"level", "method", "n_boot", "n_failed", "intervals"} <= set(mu2_ci)
+    assert mu2_ci["n_boot"] == 1000 and mu2_ci["seed"] == 0
+    # the pile's angle is a list of three set means: SE = SD / sqrt(3); the collisions have a
+    # single mean (taken as exact, flagged)
+    assert mu2_ci["target_se_source"] == {"angle_of_repose_deg": "sets"}
+    assert mu2_ci["target_se"]["angle_of_repose_deg"] == pytest.approx(
+        float(np.std([34.17, 33.35, 32.92], ddof=1)) / math.sqrt(3), rel=1e-12)
+    assert steps["e_s"]["result"]["ci"]["target_se_source"] == {"rebound_height_mm": "none"}
+    assert mu2_ci["conditional_on"] == ["e_r", "e_s", "mu_1", "mu_r1"]
+    # a level-set curve: the interval of the picked point and a band of the curve
+    band = mu2_ci["band"]
+    assert band["factor"] == "straw-straw.static_friction" and len(band["points"]) == len(inv["level_set"])
+    lo, hi = ci["straw-straw.static_friction"]
+    assert hi - lo > 0.005                  # the pile's seeds scatter and the target has an SE: not a point
+    # the text of status: the interval beside each value
+    assert cli(["status", str(MOCK_EXAMPLE), "--store", str(store)]) == 0
+    text = capsys.readouterr().out
+    assert "calibrated parameters (with 95 % confidence intervals):" in text
+    assert f"CI [{lo:.4g}, {hi:.4g}]" in text
+    assert "*: a target of that step is a single measured mean" in text
+
+
+def test_a_store_written_before_intervals_still_loads(tmp_path, capsys):
+    """A step result without ``ci`` (written by an earlier version) gives null intervals and
+    "n/a" in the text; the rest of the status is unchanged."""
+    (tmp_path / "c.yaml").write_text(DETERMINISTIC_CAMPAIGN)
+    campaign = load_campaign(tmp_path / "c.yaml")
+    status = run_campaign(campaign, progress=False)
+    assert status["parameters_ci"]["straw-steel.rolling_friction"] is not None
+    with Store(campaign.store_path) as store:
+        s = store.get_steps(campaign.name)["mu_r1"]
+        old = {k: v for k, v in s["result"].items() if k != "ci"}
+        store.set_step(campaign.name, "mu_r1", 0, s["state"], s["config_hash"], old)
+    from doe_straw.campaign import campaign_status
+
+    st = campaign_status(campaign)
+    assert st["parameters"] == status["parameters"]
+    assert st["parameters_ci"] == {"straw-steel.rolling_friction": None} and st["parameters_ci_level"] is None
+    assert cli(["status", str(tmp_path / "c.yaml")]) == 0
+    out = capsys.readouterr().out
+    assert "straw-steel.rolling_friction" in out and "CI n/a" in out
 
 
 DETERMINISTIC_CAMPAIGN = """

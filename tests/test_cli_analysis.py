@@ -234,6 +234,71 @@ def test_invert_bad_input(capsys, sweep_results):
     assert "--target" in one_error_line(err, code, 2)
 
 
+@pytest.fixture
+def noisy_sweep(tmp_path):
+    """A 5-level sweep with 3 replicates of y = 5 + 10 x - 4 x^2 plus noise (SD 0.05)."""
+    x = np.repeat(np.linspace(0.15, 0.55, 5), 3)
+    rng = np.random.default_rng(1)
+    path = tmp_path / "noisy.csv"
+    pd.DataFrame({"x": x, "y": 5 + 10 * x - 4 * x ** 2 + rng.normal(0, 0.05, x.size)}).to_csv(path, index=False)
+    return path
+
+
+def test_invert_confidence_interval(capsys, noisy_sweep, ccd_results):
+    base = ["invert", str(noisy_sweep), "--factors", "x", "--response", "y", "--target", "y=8"]
+    code, out, err = run(capsys, *base, "--target-se", "y=0.05", "--n-boot", "400", "--seed", "3", "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    ci = d["ci"]
+    assert set(ci) >= {"level", "method", "n_boot", "n_failed", "intervals", "target_se", "target_se_source"}
+    assert ci["level"] == 0.95 and ci["n_boot"] == 400 and ci["n_failed"] == 0 and ci["seed"] == 3
+    assert "bootstrap" in ci["method"] and ci["target_se"] == {"y": 0.05}
+    assert ci["target_se_source"] == {"y": "--target-se"}
+    lo, hi = ci["intervals"]["x"]
+    assert lo < d["solution"]["x"] < hi and hi - lo < 0.1
+    # same seed, same interval; a wider level, a wider interval
+    code, out2, _ = run(capsys, *base, "--target-se", "y=0.05", "--n-boot", "400", "--seed", "3", "--json")
+    assert json.loads(out2)["ci"] == ci
+    code, out3, err = run(capsys, *base, "--target-se", "y=0.05", "--n-boot", "1000", "--seed", "3",
+                          "--ci-level", "0.99", "--json")
+    assert code == 0, err
+    lo99, hi99 = json.loads(out3)["ci"]["intervals"]["x"]
+    assert lo99 < lo and hi99 > hi
+    # without --target-se: the spread is the SE of a one-value target, else the target is exact
+    code, out, _ = run(capsys, *base, "--spread", "y=0.05", "--json")
+    assert json.loads(out)["ci"]["target_se_source"] == {"y": "spread"}
+    code, out, _ = run(capsys, *base, "--json")
+    assert json.loads(out)["ci"]["target_se_source"] == {"y": "none"}
+    code, out, _ = run(capsys, *base, "--n-boot", "0", "--json")
+    assert json.loads(out)["ci"] is None
+    # text
+    code, out, _ = run(capsys, *base)
+    assert code == 0 and "95 % CI (parametric bootstrap" in out and "x in [" in out
+    assert "taken as exact" in out
+    # a level set: the interval of the picked point and the band of the curve
+    code, out, err = run(capsys, "invert", str(ccd_results), "--factors", "A,B", "--response", "Y",
+                         "--target", "Y=33.6", "--target-se", "Y=0.1", "--n-level-set", "10", "--json")
+    assert code == 0, err
+    ci = json.loads(out)["ci"]
+    assert set(ci["intervals"]) == {"A", "B"} and ci["band"]["factor"] == "A" and ci["band"]["other"] == "B"
+    assert all(set(p) == {"factor", "other", "low", "high", "n_failed"} for p in ci["band"]["points"])
+
+
+@pytest.mark.parametrize("extra, fragment", [
+    (["--ci-level", "1.5"], "--ci-level must be a number in (0, 1), e.g. 0.95. Got 1.5 instead."),
+    (["--n-boot", "50"], "--n-boot must be 0 (no intervals) or an integer >= 200 at --ci-level 0.95"),
+    (["--n-boot", "-5"], "Got -5 instead"),
+    (["--seed", "-1"], "--seed must be an integer >= 0. Got -1 instead."),
+    (["--target-se", "y=-0.1"], "--target-se y=-0.1: a standard error must be >= 0."),
+    (["--target-se", "z=1"], "--target-se 'z=1': 'z' is not one of the responses ['y']"),
+    (["--target-se", "y=abc"], "the value must be a number"),
+])
+def test_invert_confidence_interval_bad_input(capsys, noisy_sweep, extra, fragment):
+    code, _, err = run(capsys, "invert", str(noisy_sweep), "--factors", "x", "--response", "y", "--target", "y=8",
+                       *extra)
+    assert fragment in one_error_line(err, code), err
+
+
 # --- verify --------------------------------------------------------------------------------------
 def test_verify_json_two_lists_is_welch(capsys):
     sim, meas = [33.76, 34.04, 32.43], [34.17, 33.35, 32.92]

@@ -277,6 +277,87 @@ def test_one_factor_fit_figure_draws_replicate_error_bars():
         pytest.approx((31.0 - 0.14, 31.0 + 0.14)), pytest.approx((35.0 - 0.28, 35.0 + 0.28))]
 
 
+def test_the_report_shows_each_calibrated_value_with_its_interval(mock_report):
+    campaign, d, index, _ = mock_report
+    out = index.parent
+    page = parse(index)
+    text = " ".join("".join(page.text).split())
+    status = campaign_status(campaign)
+    params = pd.read_csv(out / "parameters.csv").set_index("parameter")
+    assert {"confidence interval (-)", "CI low (-)", "CI high (-)"} <= set(params.columns)
+    for key, (lo, hi) in status["parameters_ci"].items():
+        assert params.loc[key, "CI low (-)"] == pytest.approx(lo, rel=1e-9)
+        assert params.loc[key, "CI high (-)"] == pytest.approx(hi, rel=1e-9)
+        assert params.loc[key, "confidence interval (-)"].endswith("(95 %)")
+    ptable = [t for t in page.tables if t["csv"] == "parameters.csv"][0]
+    assert "confidence interval (-)" in ptable["rows"][0] and "CI low (-)" not in ptable["rows"][0]
+    sol = pd.read_csv(out / "mu_2_solution.csv").set_index("factor")
+    ci = status["steps"]["mu_2"]["result"]["ci"]
+    for k, (lo, hi) in ci["intervals"].items():
+        assert sol.loc[k, "CI low (-)"] == pytest.approx(lo, rel=1e-9) and sol.loc[k, "CI high (-)"] == pytest.approx(hi)
+    targets = pd.read_csv(out / "mu_2_targets.csv")
+    assert targets.loc[0, "SE from"] == "sets" and targets.loc[0, "standard error"] > 0
+    assert "percentile intervals of a parametric bootstrap (1000 draws, seed 0)" in text
+    assert "taken as exact: the interval carries the fit's uncertainty only" in text     # the collisions
+    assert "conditional on the values calibrated in step(s) e_r, e_s, mu_1, mu_r1" in text
+
+
+def test_calibration_figures_draw_the_interval():
+    from matplotlib.container import ErrorbarContainer
+
+    from doe_straw.report import figures
+
+    curve = {"label": "h (mm)", "x": [0.3, 0.45], "mean": [6.3, 14.2], "points_x": [0.3, 0.45],
+             "points_y": [6.3, 14.2], "target": 9.17}
+    fig = figures.fit_curve_figure("e (-)", [curve], 0.362, (0.3, 0.45), solution_interval=(0.355, 0.369),
+                                   interval_label="95 % CI")
+    ax = fig.axes[0]
+    spans = [p for p in ax.patches if p.get_label() == "95 % CI"]
+    assert len(spans) == 1
+    box = spans[0].get_bbox()                  # data x (the span's y is in axes units)
+    assert box.x0 == pytest.approx(0.355) and box.x1 == pytest.approx(0.369)
+    import numpy as np
+
+    gx, gy = np.linspace(0.35, 0.45, 5), np.linspace(0.06, 0.08, 5)
+    surf = {"label": "angle (deg)", "x": gx, "y": gy, "z": np.add.outer(100 * gy, 10 * gx), "target": 11.0}
+    band = np.array([[0.38, 0.072, 0.070, 0.074], [0.40, 0.070, 0.068, 0.072]])
+    fig = figures.contour_figure(("A", "B"), [surf], [(0.35, 0.45), (0.06, 0.08)], np.zeros((0, 2)),
+                                 (0.40, 0.07), None, solution_interval=[(0.39, 0.41), (0.069, 0.071)], band=band,
+                                 interval_label="95 % CI")
+    labels = [c.get_label() for c in fig.axes[0].containers if isinstance(c, ErrorbarContainer)]
+    assert "95 % CI" in labels and any("band of the level set" in lb for lb in labels)
+
+
+def test_a_step_stored_without_an_interval_shows_n_a(tmp_path):
+    text = """
+name: no-ci
+backend: mock
+steps:
+  - name: mu_r1
+    test: slope
+    options: {start_distance_mm: 100, incline_deg: 30}
+    factors: {straw-steel.rolling_friction: [0.15, 0.325]}
+    design: {type: sweep, levels: 8}
+    targets:
+      - {index: rolling_distance_mm, measurement: slope.rolling_distance_mm}
+"""
+    from doe_straw.campaign.store import Store
+
+    (tmp_path / "c.yaml").write_text(text)
+    campaign = load_campaign(tmp_path / "c.yaml")
+    run_campaign(campaign, progress=False)
+    with Store(campaign.store_path) as store:
+        s = store.get_steps(campaign.name)["mu_r1"]
+        store.set_step(campaign.name, "mu_r1", 0, s["state"], s["config_hash"],
+                       {k: v for k, v in s["result"].items() if k != "ci"})
+    index = write_report(campaign, tmp_path / "out", pile=False)
+    params = pd.read_csv(tmp_path / "out" / "parameters.csv", keep_default_na=False).set_index("parameter")
+    assert params.loc["straw-steel.rolling_friction", "confidence interval (-)"] == "n/a"
+    assert params.loc["straw-steel.rolling_friction", "CI low (-)"] == ""
+    page = " ".join("".join(parse(index).text).split())
+    assert "No confidence interval is stored for this step (n/a)." in page
+
+
 def test_second_report_reuses_the_pile_positions(mock_report):
     campaign, d, index, _ = mock_report
     again_dir = d / "again"

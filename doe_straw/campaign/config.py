@@ -124,15 +124,26 @@ class FromStep:
 
 @dataclass
 class Target:
-    """A measured value a response index must reproduce (one per index)."""
+    """A measured value a response index must reproduce (one per index).
+
+    ``spread`` is the standard deviation of ONE measured value (one set mean of a list, or the
+    single value); it weights the misfit.  ``se`` is the standard error of the target (the
+    mean of ``n`` measured values), :func:`doe_straw.uncertainty.target_standard_error`:
+    ``spread / sqrt(n)`` if a spread is given, else ``SD(values) / sqrt(n)`` for a list of
+    ``n >= 2`` set means (``se_source`` ``"spread"`` / ``"sets"``), else 0 (``"none"``: only a
+    mean is known).
+    """
 
     index: str
     value: float
     spread: float | None
     source: str          # e.g. "straw_steel_collision.rebound_height_mm at release_height_mm=70"
+    se: float = 0.0
+    se_source: str = "none"
 
     def to_dict(self) -> dict:
-        return {"index": self.index, "value": self.value, "spread": self.spread, "source": self.source}
+        return {"index": self.index, "value": self.value, "spread": self.spread, "source": self.source,
+                "se": self.se, "se_source": self.se_source}
 
 
 @dataclass
@@ -1364,6 +1375,7 @@ def _target(v: _Validator, t, path, test, step: Step, meas) -> Target:
     elif "at" in t:
         v.err(path + ("at",), "'at' picks an element of a measurement list; it needs 'measurement'")
     spread = t.get("spread")
+    spread_is_sd = spread == "sd"
     if isinstance(val, list):
         values = list(val)
         val = float(np.mean(values))
@@ -1382,7 +1394,11 @@ def _target(v: _Validator, t, path, test, step: Step, meas) -> Target:
             spread = v.number(spread, path + ("spread",), "a number > 0 or 'sd'")
             if spread <= 0:
                 v.fail(path + ("spread",), f"must be a number > 0 or 'sd'; got {spread:g}")
-    return Target(idx, float(val), spread, source)
+    from ..uncertainty import target_standard_error
+
+    se, se_source = target_standard_error(values if values is not None else float(val), spread,
+                                          spread_is_sd_of_values=spread_is_sd)
+    return Target(idx, float(val), spread, source, se, se_source)
 
 
 def _verification(v: _Validator, value, path, step: Step, test, material, meas, params) -> Verification:

@@ -14,7 +14,9 @@ in order.  For each step:
    the completed runs, every replicate a run of its own;
    :func:`doe_straw.inversion.invert` for the factor values that hit the targets (a level
    set when there are fewer targets than factors, with the rule that picked the reported
-   point);
+   point), and their confidence interval (:func:`step_interval`: a seeded parametric
+   bootstrap of the targets' standard errors and the fit, conditional on the values of the
+   earlier steps);
 3. verification: the cases, each ``repeats`` times (a deterministic case once), with the
    calibrated parameters; per compared index and case :func:`doe_straw.stats.verify` of
    the simulated runs against the measured values as independent samples (Welch's or the
@@ -58,6 +60,37 @@ __all__ = ["run_campaign", "campaign_status", "StepFailed", "plan_design", "plan
 
 class StepFailed(DoeStrawError, RuntimeError):
     """A step could not produce its result (too many failed runs, target out of reach)."""
+
+
+#: confidence interval of a calibration step's values (:func:`doe_straw.uncertainty.inversion_interval`):
+#: level, number of bootstrap draws and their fixed seed (the same store gives the same interval)
+CI_LEVEL = 0.95
+CI_N_BOOT = 1000
+CI_SEED = 0
+
+
+def step_interval(step: Step, models: dict, space, inversion) -> tuple[dict | None, str | None]:
+    """The ``ci`` entry of a calibration step: the parametric-bootstrap interval of its
+    calibrated values (:func:`doe_straw.uncertainty.inversion_interval`, seed :data:`CI_SEED`),
+    with each target's standard error and its source (``sets``, ``spread``, ``none``).
+
+    The interval is conditional on the values earlier steps calibrated (they enter this
+    step's runs as fixed parameters; their own uncertainty is not propagated).  Returns
+    (ci, None), or (None, warning) when no interval can be computed.
+    """
+    from ..uncertainty import inversion_interval
+
+    targets = {t.index: t.value for t in step.targets}
+    se = {t.index: t.se for t in step.targets}
+    spread = {t.index: t.spread for t in step.targets if t.spread is not None} or None
+    try:
+        ci = inversion_interval(models, space, targets, se, spread=spread, rule=step.rule, reference=step.reference,
+                                level=CI_LEVEL, n_boot=CI_N_BOOT, seed=CI_SEED, result=inversion).to_dict()
+    except DoeStrawError as exc:
+        return None, f"no confidence interval of the calibrated value(s): {exc}"
+    ci["target_se_source"] = {t.index: t.se_source for t in step.targets}
+    ci["conditional_on"] = sorted({x.step for x in step.fixed.values() if isinstance(x, FromStep)})
+    return ci, None
 
 
 def _round10(v: float) -> float:
@@ -150,7 +183,8 @@ def analyse_design(step: Step, plan: list[PlannedRun], runs: dict) -> dict:
     """Fit a surrogate per target index and invert to the targets.
 
     Returns ``{"fit": {index: surrogate.to_dict()}, "fit_runs": {index: n}, "inversion":
-    InversionResult.to_dict(), "calibrated": {key: value}}``.
+    InversionResult.to_dict(), "calibrated": {key: value}, "ci": {...} or None}`` (``ci``:
+    :func:`step_interval`; when it cannot be computed, ``ci`` is None and ``ci_warning`` says why).
 
     Raises
     ------
@@ -200,7 +234,11 @@ def analyse_design(step: Step, plan: list[PlannedRun], runs: dict) -> dict:
     except DoeStrawError as exc:
         raise StepFailed(f"step {step.name!r}: the inversion failed: {exc}") from None
     calibrated = {k: _round10(v) for k, v in inv.solution.items()}
-    return {"fit": fits, "fit_runs": n_used, "inversion": inv.to_dict(), "calibrated": calibrated}
+    ci, ci_warning = step_interval(step, models, space, inv)
+    out = {"fit": fits, "fit_runs": n_used, "inversion": inv.to_dict(), "calibrated": calibrated, "ci": ci}
+    if ci_warning:
+        out["ci_warning"] = ci_warning
+    return out
 
 
 def _measured_list(measured) -> list[float]:
@@ -477,6 +515,9 @@ def _run_adaptive(campaign, step: Step, store: Store, executor, owner, info, bas
                                   f"tolerance ({ad.stop_reason}); the calibrated value is its best estimate")
     solution = {k: _round10(v) for k, v in ad.solution.items()}
     result["calibrated"] = solution
+    result["ci"], ci_warning = step_interval(step, ad.models, space, ad.inversion)
+    if ci_warning:
+        result["warnings"].append(ci_warning)
     shown = ", ".join(f"{k} = {v:.6g}" for k, v in solution.items())
     _say(log, f"step {step.name}: {shown} ({ad.inversion.explanation})")
     return solution
@@ -485,6 +526,17 @@ def _run_adaptive(campaign, step: Step, store: Store, executor, owner, info, bas
 # --- the campaign ------------------------------------------------------------------------------------
 def _g(x, spec: str = ".4g") -> str:
     return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
+
+
+def interval_text(ci: dict | None) -> str:
+    """The intervals of a step's ``ci`` entry as one line, e.g. ``"95 % CI: a in [0.358, 0.366]
+    (1000 draws, 0 without a root in the region)"``; ``"n/a"`` for a result without an interval
+    (a store written before intervals existed)."""
+    if not ci or not ci.get("intervals"):
+        return "n/a"
+    level = _g(100.0 * ci["level"], "g")
+    parts = ", ".join(f"{k} in [{_g(lo, '.4g')}, {_g(hi, '.4g')}]" for k, (lo, hi) in ci["intervals"].items())
+    return f"{level} % CI: {parts} ({ci.get('n_boot')} draws, {ci.get('n_failed')} without a root in the region)"
 
 
 def verification_summary(entry: dict) -> str:
@@ -623,12 +675,17 @@ def _run_step(campaign, step: Step, store: Store, executor, owner, info, calibra
             if result["failed_runs"]:
                 result["warnings"].append(f"{len(result['failed_runs'])} design run(s) failed")
             analysis = analyse_design(step, plan, runs)
+            ci_warning = analysis.pop("ci_warning", None)
+            if ci_warning:
+                result["warnings"].append(ci_warning)
             result.update(analysis)
             solution = analysis["calibrated"]
             calibrated[step.name] = solution
             inv = analysis["inversion"]
             shown = ", ".join(f"{k} = {v:.6g}" for k, v in solution.items())
             _say(log, f"step {step.name}: {shown} ({inv['explanation']})")
+        if result.get("ci"):
+            _say(log, f"step {step.name}: {interval_text(result['ci'])}")
         params = {**base, **solution}
         result["parameters"] = params
         result["calibrated"] = solution
@@ -665,7 +722,10 @@ def campaign_status(campaign: Campaign, *, store_path: str | Path | None = None,
     -------
     dict with keys ``campaign``, ``store``, ``steps`` (name -> {``state``, ``runs_done``,
     ``runs_total``, ``runs_by_state``, ``config_changed``, ``result``}), ``parameters``
-    (calibrated values, ``<pair>.<name>`` -> float) and ``parameter_steps`` (key -> step).
+    (calibrated values, ``<pair>.<name>`` -> float), ``parameter_steps`` (key -> step),
+    ``parameters_ci`` (key -> [low, high], the step's confidence interval of that value, None
+    for a stored result without one) and ``parameters_ci_level`` (the level of those
+    intervals; None when there is none; a dict key -> level if steps differ).
     """
     path = Path(store_path) if store_path is not None else (store.path if store is not None else campaign.store_path)
     own = store is None
@@ -679,6 +739,8 @@ def campaign_status(campaign: Campaign, *, store_path: str | Path | None = None,
         steps_out: dict[str, dict] = {}
         params: dict[str, float] = {}
         sources: dict[str, str] = {}
+        params_ci: dict[str, list | None] = {}
+        ci_levels: dict[str, float] = {}
         for step in campaign.steps:
             s = stored.get(step.name)
             links = store.step_links(campaign.name, step.name) if store is not None else []
@@ -704,11 +766,20 @@ def campaign_status(campaign: Campaign, *, store_path: str | Path | None = None,
                 "config_changed": bool(s) and s["config_hash"] != step.config_hash, "result": result,
             }
             if state == "complete" and result:
+                ci = result.get("ci") or {}
                 for k, v in (result.get("calibrated") or {}).items():
                     params[k] = v
                     sources[k] = step.name
+                    iv = (ci.get("intervals") or {}).get(k)
+                    params_ci[k] = list(iv) if iv else None
+                    if iv:
+                        ci_levels[k] = ci.get("level")
+                    else:
+                        ci_levels.pop(k, None)
+        levels = set(ci_levels.values())
+        level = (None if not levels else next(iter(levels)) if len(levels) == 1 else dict(ci_levels))
         return {"campaign": campaign.name, "store": str(path), "steps": steps_out, "parameters": params,
-                "parameter_steps": sources}
+                "parameter_steps": sources, "parameters_ci": params_ci, "parameters_ci_level": level}
     finally:
         if own and store is not None:
             store.close()

@@ -11,6 +11,11 @@ factor, from
    against its coded column (so a CCD's axial points at ±alpha do not widen the range);
 3. else the minimum and maximum of the factor column.
 
+``invert`` also gives the confidence interval of its solution (key ``ci``: a seeded
+parametric bootstrap of the targets' standard errors and of the fit,
+:func:`doe_straw.uncertainty.inversion_interval`; ``--target-se``, ``--ci-level``,
+``--n-boot``, ``--seed``).
+
 ``--json`` prints one JSON object (NaN and infinity as null); without it a text report.
 """
 
@@ -62,6 +67,14 @@ def register(subparsers) -> None:
                    help="reference point for --rule closest_to_reference (one per factor)")
     p.add_argument("--n-level-set", type=int, default=50, metavar="N",
                    help="resolution of the traced level set (default 50)")
+    p.add_argument("--target-se", action="append", default=[], metavar="RESPONSE=SE",
+                   help="standard error of a target for its confidence interval (default: its --spread, else 0)")
+    p.add_argument("--ci-level", type=float, default=0.95, metavar="L",
+                   help="level of the confidence intervals of the solution, in (0, 1) (default 0.95)")
+    p.add_argument("--n-boot", type=int, default=1000, metavar="N",
+                   help="draws of the parametric bootstrap behind the intervals (default 1000; 0: no intervals)")
+    p.add_argument("--seed", type=int, default=0, metavar="S",
+                   help="seed of the bootstrap draws, an integer >= 0 (default 0)")
     p.set_defaults(func=_run_invert)
 
     p = subparsers.add_parser(
@@ -315,6 +328,7 @@ def _run_invert(args) -> int:
         raise ConfigError(f"No --target for response(s) {missing}; give --target {missing[0]}=VALUE.")
     spread = _pairs(args.spread, "--spread", responses, "responses")
     reference = _pairs(args.reference, "--reference", factors, "factors") or None
+    se, se_source = _target_se(args, responses, spread)
     data = read_results(args.results, factors + responses)
     space, source = factor_space(args.results, data, factors, args.ranges)
     models = {r: _fit(args.model, space, data, r) for r in responses}
@@ -322,11 +336,20 @@ def _run_invert(args) -> int:
 
     res = invert(models, space, targets, spread=spread or None, rule=args.rule,
                  n_level_set=args.n_level_set, reference=reference)
+    ci = None
+    if args.n_boot:
+        from doe_straw.uncertainty import inversion_interval
+
+        ci = inversion_interval(models, space, targets, se, spread=spread or None, rule=args.rule,
+                                reference=reference, n_level_set=args.n_level_set, level=args.ci_level,
+                                n_boot=args.n_boot, seed=args.seed, result=res).to_dict()
+        ci["target_se_source"] = se_source
     if args.json:
         out = res.to_dict()
         out["model"] = args.model
         out["factor_ranges"] = {f.name: [f.low, f.high] for f in space}
         out["range_source"] = source
+        out["ci"] = ci
         sys.stdout.write(dump_json(out) + "\n")
         return 0
     lines = ["solution: " + ", ".join(f"{k} = {_fmt(v)}" for k, v in res.solution.items()),
@@ -338,9 +361,47 @@ def _run_invert(args) -> int:
         lines.append("roots: " + ", ".join(_fmt(r) for r in res.roots))
     if res.level_set is not None:
         lines.append(f"level set: {len(res.level_set)} points (use --json to list them)")
+    if ci is not None:
+        shown = ", ".join(f"{k} in [{_fmt(lo)}, {_fmt(hi)}]" for k, (lo, hi) in ci["intervals"].items())
+        lines.append(f"{ci['level'] * 100:g} % CI ({ci['method']}, {ci['n_boot']} draws, {ci['n_failed']} without "
+                     f"a root in the region): {shown}")
+        none = [r for r, src in se_source.items() if src == "none"]
+        if none:
+            lines.append(f"  target(s) {', '.join(none)} taken as exact (no --target-se or --spread): the interval "
+                         f"carries the fit's uncertainty only")
     lines.append("region: " + ", ".join(f"{f.name} in [{f.low:.6g}, {f.high:.6g}]" for f in space))
     sys.stdout.write("\n".join(lines) + "\n")
     return 0
+
+
+def _target_se(args, responses: list[str], spread: dict[str, float]) -> tuple[dict, dict]:
+    """Standard error of each target and its source, from --target-se, else --spread, else 0;
+    checks --ci-level, --n-boot and --seed."""
+    if not (math.isfinite(args.ci_level) and 0.0 < args.ci_level < 1.0):
+        raise ConfigError(f"--ci-level must be a number in (0, 1), e.g. 0.95. Got {args.ci_level!r} instead.")
+    if args.n_boot != 0:
+        from doe_straw.uncertainty import min_draws
+
+        need = min_draws(args.ci_level)
+        if args.n_boot < need:
+            raise ConfigError(f"--n-boot must be 0 (no intervals) or an integer >= {need} at --ci-level "
+                              f"{args.ci_level:g} (at least 5 draws beyond each end). Got {args.n_boot!r} instead.")
+    if args.seed < 0:
+        raise ConfigError(f"--seed must be an integer >= 0. Got {args.seed!r} instead.")
+    given = _pairs(args.target_se, "--target-se", responses, "responses")
+    bad = {k: v for k, v in given.items() if v < 0}
+    if bad:
+        k, v = next(iter(bad.items()))
+        raise ConfigError(f"--target-se {k}={v:g}: a standard error must be >= 0.")
+    se, source = {}, {}
+    for r in responses:
+        if r in given:
+            se[r], source[r] = given[r], "--target-se"
+        elif r in spread:
+            se[r], source[r] = spread[r], "spread"
+        else:
+            se[r], source[r] = 0.0, "none"
+    return se, source
 
 
 def _run_verify(args) -> int:

@@ -12,7 +12,12 @@ warnings), 1 when the file does not validate or a step failed.
      "steps": {STEP: {"state": "waiting|running|complete|failed", "runs_done": N, "runs_total": N,
                       "runs_by_state": {...}, "config_changed": false, "result": {...} | null}},
      "parameters": {"straw-steel.restitution": 0.362, ...},     # calibrated values
-     "parameter_steps": {"straw-steel.restitution": "e_s", ...}}
+     "parameter_steps": {"straw-steel.restitution": "e_s", ...},
+     "parameters_ci": {"straw-steel.restitution": [0.358, 0.366], ...},   # null: no interval stored
+     "parameters_ci_level": 0.95}
+
+The text of ``run`` and ``status`` shows each calibrated value with its interval ("n/a" for a
+step result stored without one).
 """
 
 from __future__ import annotations
@@ -57,10 +62,7 @@ def cmd_run(args) -> int:
                           scheduler=args.scheduler, retry_failed=args.retry_failed, progress=progress,
                           log=lambda line: print(line, flush=True))
     failed = [n for n, s in status["steps"].items() if s["state"] == "failed"]
-    if status["parameters"]:
-        print("calibrated parameters:")
-        for k, v in status["parameters"].items():
-            print(f"  {k:32s} {v:.6g}   ({status['parameter_steps'][k]})")
+    _print_parameters(status)
     if failed:
         print(f"{PROG}: error: step(s) {', '.join(failed)} failed; see above, fix and run again", file=sys.stderr)
         return 1
@@ -91,11 +93,30 @@ def cmd_status(args) -> int:
             print(f"      verification {idx}: {verification_summary(entry)}")
         for f in res.get("failed_runs", []):
             print(f"      failed {f['phase']} point {f['point']}: {f['error_type']}: {f['message']}")
-    if status["parameters"]:
-        print("calibrated parameters:")
-        for k, v in status["parameters"].items():
-            print(f"  {k:32s} {v:.6g}   ({status['parameter_steps'][k]})")
+    _print_parameters(status)
     return 0
+
+
+def _print_parameters(status: dict) -> None:
+    """The calibrated parameters, each with its confidence interval and the step that calibrated it."""
+    if not status["parameters"]:
+        return
+    level = status.get("parameters_ci_level")
+    head = (f" (with {100 * level:g} % confidence intervals)" if isinstance(level, (int, float)) else
+            " (with confidence intervals)" if level else "")
+    print(f"calibrated parameters{head}:")
+    flagged = False
+    for k, v in status["parameters"].items():
+        step = status["parameter_steps"][k]
+        iv = (status.get("parameters_ci") or {}).get(k)
+        shown = f"[{iv[0]:.4g}, {iv[1]:.4g}]" if iv and None not in iv else "n/a"
+        ci = ((status["steps"].get(step) or {}).get("result") or {}).get("ci") or {}
+        exact = iv is not None and "none" in (ci.get("target_se_source") or {}).values()
+        flagged |= exact
+        print(f"  {k:32s} {v:<10.6g} CI {shown + ('*' if exact else ''):24s} ({step})")
+    if flagged:
+        print("  *: a target of that step is a single measured mean without a spread (target_se_source none); "
+              "its interval carries the fit's uncertainty only")
 
 
 def register(subparsers) -> None:

@@ -8,14 +8,16 @@ Figures
 -------
 * :func:`fit_curve_figure` -- one factor: the fitted curve of each target response with the
   design points, the target line, the solution and the other roots marked (a ±2 sd band
-  for a Gaussian process), and the mean ± SD of the replicate runs at each replicated
-  design point as error bars.
+  for a Gaussian process), the mean ± SD of the replicate runs at each replicated
+  design point as error bars, and the confidence interval of the solution as a shaded band.
 * :func:`replicates_figure` -- replicated design points of any number of factors: the runs
   and their mean ± SD at each point against the fitted model there.
 * :func:`contour_figure` -- two factors: filled contours of each response surface, the
   target level set (the contour at the target, and the traced level-set points), the design
-  points, the factor region and the chosen point.
-* :func:`slices_figure` -- three or more factors: one-factor slices through the solution.
+  points, the factor region and the chosen point with the confidence interval of each factor
+  as error bars (and, for a level-set curve, the band of the curve as vertical error bars).
+* :func:`slices_figure` -- three or more factors: one-factor slices through the solution,
+  with the confidence interval of the solution shaded.
 * :func:`verification_figure` -- simulated against measured per verification case (mean
   ± sd of the repeats), the line of equality and the equivalence tolerance band.
 * :func:`adaptive_history_figure` -- an adaptive step: the solution and its half-width
@@ -64,7 +66,8 @@ def _panels(n: int, width_in: float = 5.2, height_in: float = 4.0) -> tuple[Figu
 
 
 def fit_curve_figure(factor_label: str, curves: Sequence[Mapping], solution: float | None,
-                     factor_range: tuple[float, float], title: str = "") -> Figure:
+                     factor_range: tuple[float, float], title: str = "",
+                     solution_interval: tuple[float, float] | None = None, interval_label: str = "") -> Figure:
     """Fitted response curves of a one-factor step.
 
     Parameters
@@ -84,6 +87,10 @@ def fit_curve_figure(factor_label: str, curves: Sequence[Mapping], solution: flo
         The calibrated factor value.
     factor_range : (low, high)
         The factor range of the step (where the solution is searched), drawn dotted.
+    solution_interval : (low, high) or None
+        Confidence interval of the solution (factor units), drawn as a shaded vertical band.
+    interval_label : str
+        Legend text of that band.
     """
     fig, axes = _panels(len(curves))
     for ax, c in zip(axes, curves):
@@ -111,6 +118,9 @@ def fit_curve_figure(factor_label: str, curves: Sequence[Mapping], solution: flo
         if roots and c.get("target") is not None:
             ax.plot(roots, [c["target"]] * len(roots), marker="o", ms=9, ls="none", mfc="none",
                     mec="tab:red", mew=1.5, label="other roots")
+        if solution_interval is not None and None not in solution_interval:
+            ax.axvspan(solution_interval[0], solution_interval[1], color="tab:red", alpha=0.12, lw=0,
+                       label=interval_label or "confidence interval of the solution")
         if solution is not None:
             ax.axvline(solution, color="tab:red", lw=1, alpha=0.6)
             y_sol = c.get("predicted", c.get("target"))
@@ -127,7 +137,9 @@ def fit_curve_figure(factor_label: str, curves: Sequence[Mapping], solution: flo
 
 def contour_figure(labels: tuple[str, str], surfaces: Sequence[Mapping], region: Sequence[tuple[float, float]],
                    design_points: np.ndarray, solution: tuple[float, float] | None,
-                   level_set: np.ndarray | None, title: str = "") -> Figure:
+                   level_set: np.ndarray | None, title: str = "",
+                   solution_interval: Sequence[tuple[float, float]] | None = None,
+                   band: np.ndarray | None = None, interval_label: str = "") -> Figure:
     """Response-surface contours of a two-factor step with the target level set.
 
     Parameters
@@ -145,6 +157,13 @@ def contour_figure(labels: tuple[str, str], surfaces: Sequence[Mapping], region:
         The chosen point.
     level_set : array of shape (m, 2) or None
         Traced points of the target level set (fewer targets than factors).
+    solution_interval : [(low, high), (low, high)] or None
+        Confidence interval of each factor of the chosen point, drawn as error bars.
+    band : array of shape (j, 4) or None
+        Band of a level-set curve: rows (first factor, second factor, low, high) -- the
+        interval of the second factor at that value of the first -- drawn as vertical bars.
+    interval_label : str
+        Legend text of the error bars.
     """
     fig, axes = _panels(len(surfaces), 5.6, 4.4)
     for ax, s in zip(axes, surfaces):
@@ -167,7 +186,21 @@ def contour_figure(labels: tuple[str, str], surfaces: Sequence[Mapping], region:
             ls_ = np.asarray(level_set, float)
             ax.plot(ls_[:, 0], ls_[:, 1], marker=".", ms=4, ls="none", color="orange",
                     label=f"level-set points ({len(ls_)})")
+        if band is not None and len(band):
+            b = np.asarray(band, float)
+            b = b[np.all(np.isfinite(b), axis=1)]
+            if len(b):
+                yerr = [np.maximum(b[:, 1] - b[:, 2], 0.0), np.maximum(b[:, 3] - b[:, 1], 0.0)]
+                ax.errorbar(b[:, 0], b[:, 1], yerr=yerr, fmt="none", ecolor="orange", elinewidth=0.9, capsize=2,
+                            alpha=0.8, label="band of the level set (interval of the 2nd factor)")
         if solution is not None:
+            if solution_interval is not None and all(iv is not None and None not in iv for iv in solution_interval):
+                (xl, xh), (yl, yh) = solution_interval
+                ax.errorbar([solution[0]], [solution[1]],
+                            xerr=[[max(solution[0] - xl, 0.0)], [max(xh - solution[0], 0.0)]],
+                            yerr=[[max(solution[1] - yl, 0.0)], [max(yh - solution[1], 0.0)]],
+                            fmt="none", ecolor="tab:red", elinewidth=1.8, capsize=5, zorder=5,
+                            label=interval_label or "confidence interval of the chosen point")
             ax.plot([solution[0]], [solution[1]], label="chosen point", **_SOLUTION)
         ax.set_xlabel(labels[0])
         ax.set_ylabel(labels[1])
@@ -181,13 +214,17 @@ def slices_figure(panels: Sequence[Mapping], title: str = "") -> Figure:
     """One-factor slices of the fitted model through the solution (three or more factors).
 
     ``panels``: one dict per (factor, response) with ``xlabel``, ``ylabel``, ``x``, ``mean``,
-    ``target``, ``solution`` (factor value at the solution).
+    ``target``, ``solution`` (factor value at the solution) and optional ``interval`` ((low,
+    high): its confidence interval, shaded).
     """
     fig, axes = _panels(len(panels), 4.6, 3.6)
     for ax, p in zip(axes, panels):
         ax.plot(p["x"], p["mean"], "-", color="tab:blue")
         if p.get("target") is not None:
             ax.axhline(p["target"], color="tab:green", ls="--", lw=1.2, label="target")
+        iv = p.get("interval")
+        if iv is not None and None not in iv:
+            ax.axvspan(iv[0], iv[1], color="tab:red", alpha=0.12, lw=0, label="confidence interval")
         if p.get("solution") is not None:
             ax.axvline(p["solution"], color="tab:red", lw=1, label="solution")
         ax.set_xlabel(p["xlabel"])

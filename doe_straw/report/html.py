@@ -9,7 +9,8 @@ output directory:
     report: copy or zip it whole).  Every table on the page links its CSV.
 ``steps.csv``, ``parameters.csv``
     The step summary (state, DEM runs, calibrated values, verdicts) and the final
-    calibrated-parameter table.
+    calibrated-parameter table, each value with the confidence interval its step stored
+    (``ci``; "n/a" for a result stored without one).
 ``<step>_*.csv``
     Per step: ``design`` (design points and responses), ``replicates_centre`` (a step with
     replicated design points: the replicate SD of every index at the design centre),
@@ -22,6 +23,8 @@ output directory:
     The figures (see :mod:`doe_straw.report.figures`); with replicates, a one-factor
     calibration figure shows the mean ± SD of the replicates at each design point, and for
     two factors or more ``fig_<step>_replicates.png`` shows them against the fitted model.
+    A calibration figure shows the confidence interval of the solution: a shaded band (one
+    factor, slices), error bars at the chosen point and along the level-set curve (two).
 ``pile_<run_key>.npz``, ``pile_angles.csv``
     The sphere positions of the re-run verification pile (a cache: a second report reuses
     them instead of running the pile again) and its directional angles.
@@ -140,6 +143,24 @@ def fmt(v, kind: str = "g4") -> str:
     if v != 0 and (abs(v) >= 10 ** (digits + 1) or abs(v) < 1e-4):
         return f"{v:.{digits - 1}e}"
     return f"{v:.{digits}g}"
+
+
+def _ci_of(result: Mapping | None) -> dict:
+    """A step result's ``ci`` entry ({} for a result stored without one)."""
+    return ((result or {}).get("ci") or {}) if isinstance(result, Mapping) else {}
+
+
+def _interval_cell(ci: Mapping, key: str) -> str:
+    """``"[low, high] (95 %)"`` of one factor, or "n/a"."""
+    iv = (ci.get("intervals") or {}).get(key) if ci else None
+    if not iv or None in iv:
+        return "n/a"
+    return f"[{fmt(iv[0], 'g4')}, {fmt(iv[1], 'g4')}] ({100 * ci['level']:g} %)"
+
+
+def _interval_label(ci: Mapping) -> str:
+    return (f"{100 * ci['level']:g} % CI (parametric bootstrap, {ci.get('n_boot')} draws)" if ci.get("level")
+            else "confidence interval")
 
 
 def _slug(text: str) -> str:
@@ -824,7 +845,11 @@ def _calibration_figure(w: _Writer, sd: StepData, slug: str) -> tuple[str, list[
                            "target_label": f"target {fmt(t['value'], 'g6')} {unit_of(idx)}",
                            "roots": inv.get("roots") if len(preds) == 1 else None,
                            "predicted": (inv.get("predicted") or {}).get(idx)})
-        fig = figures.fit_curve_figure(label(names[0]), curves, sol.get(names[0]), rng[0], title)
+        ci = _ci_of(r)
+        iv = (ci.get("intervals") or {}).get(names[0])
+        fig = figures.fit_curve_figure(label(names[0]), curves, sol.get(names[0]), rng[0], title,
+                                       solution_interval=tuple(iv) if iv else None,
+                                       interval_label=_interval_label(ci))
         alt = f"{sd.name}: fitted curve(s) with the design runs, the target and the solution"
     elif len(names) == 2:
         gx, gy = np.linspace(lo[0], hi[0], 90), np.linspace(lo[1], hi[1], 90)
@@ -837,8 +862,17 @@ def _calibration_figure(w: _Writer, sd: StepData, slug: str) -> tuple[str, list[
                              "target_label": f"target {fmt(t['value'], 'g6')} {unit_of(idx)}"})
         ls = inv.get("level_set")
         ls_arr = np.array([[p[names[0]], p[names[1]]] for p in ls], float) if ls else None
+        ci = _ci_of(r)
+        ivs = [(ci.get("intervals") or {}).get(n) for n in names]
+        band = (ci.get("band") or {}).get("points")
+        if band:
+            band = band[::max(1, len(band) // 20)]          # about 20 bars: readable
+        band_arr = (np.array([[p["factor"], p["other"], p["low"], p["high"]] for p in band], dtype=float)
+                    if band else None)
         fig = figures.contour_figure((label(names[0]), label(names[1])), surfaces, rng, alld,
-                                     (sol[names[0]], sol[names[1]]) if sol else None, ls_arr, title)
+                                     (sol[names[0]], sol[names[1]]) if sol else None, ls_arr, title,
+                                     solution_interval=[tuple(iv) for iv in ivs] if all(ivs) else None,
+                                     band=band_arr, interval_label=_interval_label(ci))
         alt = (f"{sd.name}: response surface with the target level set, the design runs and the chosen point")
     else:
         panels = []
@@ -848,8 +882,10 @@ def _calibration_figure(w: _Writer, sd: StepData, slug: str) -> tuple[str, list[
                 base = np.array([[sol.get(m, (a + b) / 2) for m, (a, b) in zip(names, rng)]] * len(x))
                 base[:, j] = x
                 m, _ = pred(base)
+                iv = (_ci_of(r).get("intervals") or {}).get(n)
                 panels.append({"xlabel": label(n), "ylabel": label(idx), "x": x, "mean": m,
-                               "target": targets[idx]["value"], "solution": sol.get(n)})
+                               "target": targets[idx]["value"], "solution": sol.get(n),
+                               "interval": tuple(iv) if iv else None})
         fig = figures.slices_figure(panels, title)
         alt = f"{sd.name}: one-factor slices of the fitted model through the solution"
     return w.figure(f"fig_{slug}_calibration", fig, alt), notes
@@ -871,22 +907,32 @@ def _calibration_block(w: _Writer, sd: StepData, slug: str) -> str:
         out.append(f"<p>{_e(expl[:1].upper() + expl[1:])} (rule <code>{_e(inv.get('rule'))}</code>; "
                    f"{'unique' if inv.get('unique') else 'not unique'}).</p>")
     sol, coded = inv.get("solution") or {}, inv.get("solution_coded") or {}
-    srows = [{"factor": n, "value": sol.get(n), "coded": coded.get(n), "low": r["factors"][n][0],
-              "high": r["factors"][n][1]} for n in names]
+    ci = _ci_of(r)
+    ivs = ci.get("intervals") or {}
+    srows = [{"factor": n, "value": sol.get(n), "coded": coded.get(n), "ci": _interval_cell(ci, n),
+              "ci_low": (ivs.get(n) or [None, None])[0], "ci_high": (ivs.get(n) or [None, None])[1],
+              "low": r["factors"][n][0], "high": r["factors"][n][1]} for n in names]
     out.append(w.table(f"{slug}_solution", srows, [Col("factor", "factor", "text"), Col("value", "value (-)", "g6"),
-                                                   Col("coded", "coded value"), Col("low", "range low (-)", "g6"),
+                                                   Col("coded", "coded value"),
+                                                   Col("ci", "confidence interval (-)", "text"),
+                                                   Col("ci_low", "CI low (-)", "g6", html=False),
+                                                   Col("ci_high", "CI high (-)", "g6", html=False),
+                                                   Col("low", "range low (-)", "g6"),
                                                    Col("high", "range high (-)", "g6")], "Calibrated factor values"))
+    out.append(_interval_note(ci))
     trows = []
     for t in r.get("targets") or []:
         idx = t["index"]
         reach = (inv.get("reachable") or {}).get(idx) or [None, None]
         pred = (inv.get("predicted") or {}).get(idx)
         trows.append({"index": idx, "unit": unit_of(idx), "target": t["value"], "spread": t.get("spread"),
+                      "se": t.get("se"), "se_source": t.get("se_source") or "n/a",
                       "source": t.get("source"), "predicted": pred,
                       "miss": None if pred is None else pred - t["value"], "lo": reach[0], "hi": reach[1]})
     out.append(w.table(f"{slug}_targets", trows, [
         Col("index", "response", "text"), Col("unit", "unit", "text"), Col("target", "target", "g6"),
-        Col("spread", "spread (sd)"), Col("source", "measured as", "text"), Col("predicted", "model at solution", "g6"),
+        Col("spread", "spread (sd)"), Col("se", "standard error"), Col("se_source", "SE from", "text"),
+        Col("source", "measured as", "text"), Col("predicted", "model at solution", "g6"),
         Col("miss", "model − target"), Col("lo", "reachable min"), Col("hi", "reachable max")],
         "Targets and the fitted model at the solution (response units)"))
     roots = inv.get("roots")
@@ -905,6 +951,33 @@ def _calibration_block(w: _Writer, sd: StepData, slug: str) -> str:
     for n in notes:
         out.append(f"<p class=\"small\">Note: {_e(n)}.</p>")
     return "\n".join(out)
+
+
+def _interval_note(ci: Mapping) -> str:
+    """One paragraph: how the interval was made and what it leaves out."""
+    if not ci or not ci.get("intervals"):
+        return "<p class=\"small\">No confidence interval is stored for this step (n/a).</p>"
+    parts = [f"The {100 * ci['level']:g} % intervals are percentile intervals of a parametric bootstrap "
+             f"({ci.get('n_boot')} draws, seed {ci.get('seed')}): each draw takes the targets from their standard "
+             f"errors and the fitted model from its coefficient covariance (or posterior), and is solved with "
+             f"the same rule; the scatter of the replicate runs enters through the fit's residual variance."]
+    if ci.get("n_failed"):
+        parts.append(f"{ci['n_failed']} draw(s) had no solution inside the region and were placed where their "
+                     f"model comes closest to the target")
+    edges = [f"{k} ({', '.join(v)})" for k, v in (ci.get("at_edge") or {}).items() if v]
+    if edges:
+        parts.append("an end of the interval is the bound of the factor range for " + ", ".join(edges)
+                     + ": the data do not exclude values beyond it")
+    none = [k for k, v in (ci.get("target_se_source") or {}).items() if v == "none"]
+    if none:
+        parts.append(f"target(s) {', '.join(none)} are single measured means without a spread, taken as exact: "
+                     f"the interval carries the fit's uncertainty only")
+    if ci.get("conditional_on"):
+        parts.append("the interval is conditional on the values calibrated in step(s) "
+                     + ", ".join(ci["conditional_on"]))
+    rest = "; ".join(parts[1:])
+    text = parts[0] + (" " + rest[:1].upper() + rest[1:] + "." if rest else "")
+    return f"<p class=\"small\">{_e(text)}</p>"
 
 
 def _verification_case_values(ver: Mapping, index: str) -> dict[int, list[float]]:
@@ -1198,15 +1271,21 @@ def _parameter_block(w: _Writer, data: ReportData) -> str:
         step = src.get(k)
         sd = by_name.get(step) if step else None
         rng = (sd.result or {}).get("factors", {}).get(k) if sd else None
+        ci = _ci_of(sd.result) if sd else {}
+        iv = (ci.get("intervals") or {}).get(k) if ci else None
         rows.append({
             "key": k, "pair": pair, "name": pname,
             "value": params.get(k, c.base_parameters.get(k)),
+            "ci": _interval_cell(ci, k) if step else "–",
+            "ci_low": iv[0] if iv else None, "ci_high": iv[1] if iv else None,
             "source": f"calibrated in step {step}" if step else "not calibrated: start value of the campaign",
             "low": rng[0] if rng else None, "high": rng[1] if rng else None,
             "verification": (_verdicts(sd) or "–") if sd else "–",
         })
     cols = [Col("key", "parameter", "text"), Col("pair", "material pair", "text"), Col("name", "name", "text"),
-            Col("value", "value (-)", "g6"), Col("source", "source", "text"), Col("low", "design range low (-)", "g6"),
+            Col("value", "value (-)", "g6"), Col("ci", "confidence interval (-)", "text"),
+            Col("ci_low", "CI low (-)", "g6", html=False), Col("ci_high", "CI high (-)", "g6", html=False),
+            Col("source", "source", "text"), Col("low", "design range low (-)", "g6"),
             Col("high", "design range high (-)", "g6"), Col("verification", "verification of that step", "text")]
     return ("<section id=\"parameters\"><h2>Calibrated parameters</h2>\n"
             + w.table("parameters", rows, cols, "The final contact-parameter table (dimensionless coefficients)")
