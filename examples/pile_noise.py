@@ -53,20 +53,18 @@ def run_one(job: dict) -> dict:
 
 
 def estimators(path: str, n_views: int) -> dict:
-    from doe_straw import aor
+    from doe_straw.virtual import get_test
 
     with np.load(path) as z:
         c, r, R = z["centres_m"], z["radii_m"], float(z["base_radius_m"])
-    keep = (c[:, 2] > -0.005) & (np.hypot(c[:, 0], c[:, 1]) <= R + 0.005)
+    keep = (c[:, 2] > -0.005) & (np.hypot(c[:, 0], c[:, 1]) <= R + 0.005)  # as the test's analysis
     c, r = c[keep], r[keep]
+    test = get_test("lifting-cylinder")
     out = {}
-    for name, f in (
-        ("slabs", lambda: aor.angle_from_positions(c, r, base_centre_m=(0.0, 0.0), base_z_m=0.0, base_radius_m=R)),
-        ("silhouettes", lambda: aor.angle_from_silhouettes(c, r, base_z_m=0.0)),
-        ("views", lambda: aor.angle_from_views(c, r, base_z_m=0.0, n_views=n_views)),
-    ):
+    for name in ("slabs", "silhouettes", "views"):
         try:
-            res = f()
+            # the test's own reading of a pile, each estimator at its defaults, the cone check off
+            res = test.measure_pile(c, r, R, {"profile_method": name, "n_views": n_views, "min_apex_ratio": 0.0})
             out[name] = float(res.angle_deg)
             out[name + "_flank_sd"] = float(np.std(list(res.directional_deg.values()), ddof=1))
             out["apex_mm"] = float(res.apex_height_m * 1e3)

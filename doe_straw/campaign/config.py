@@ -220,7 +220,10 @@ class Step:
             return True
         if self.random_fill:
             return False
-        return self.jitter_axis is None or not float(opts.get("pose_jitter_deg", 0.0) or 0.0) > 0.0
+        # options missing the jitter count as jittered (the test's default jitters): a noisy
+        # case run once would be the worse mistake
+        jitter = opts.get("pose_jitter_deg")
+        return self.jitter_axis is None or (jitter is not None and not float(jitter) > 0.0)
 
     def verification_runs_per_case(self, options: Mapping) -> int:
         """Distinct runs of a verification case: 1 for a deterministic case
