@@ -107,7 +107,9 @@ def test_conflicting_or_unknown_options_raise(kwargs, words):
 
 def test_version_and_extra_name_the_preset():
     base = f"numba-engine {KERNEL_VERSION} (numba {numba.__version__})"
-    assert KERNEL_VERSION == "2"                     # unchanged by the presets (edem is bit for bit)
+    # the version the pinned states below were measured with: a change of results that keeps it
+    # fails them
+    assert KERNEL_VERSION == "3"
     assert NumbaBackend().version() == base == NumbaBackend(contact_model="edem").version()
     assert NumbaBackend(rolling_arm="perpendicular").version() == base
     versions = {NumbaBackend(contact_model=n).version() for n in P.PRESETS}
@@ -143,7 +145,7 @@ def test_run_key_unchanged_for_default_options():
 
 
 # --------------------------------------------------------------------------------------
-# edem: bit for bit the engine before the presets
+# edem (the default): bit for bit the pinned kernel
 # --------------------------------------------------------------------------------------
 
 
@@ -157,15 +159,18 @@ def _digest(arrays):
 # State hashes of every recorded frame (positions, quaternions, velocities, angular velocities)
 # of the first 0.15 s (120 straws, 360 spheres: serial kernels) and 0.1 s (250 straws, 750
 # spheres: 8 parallel chunks) of filling the lifting cylinder below, and the slope's and the
-# pipe collision's indices, measured with the engine of the commit before the presets (kernel 2)
-# on this project's machine; the engine gives the same bits on any machine (README "Physics").
-BEFORE_PRESETS = {120: "901cd97dfb46c56c92076dbaf6208ad45ed3209f", 250: "91906f201ec9518eda51ec95b731e784a0abd9d3"}
-SLOPE_BEFORE = 79.15216390849643            # rolling_distance_mm, max_time_s 0.6
-PIPE_BEFORE = 0.3582071659200372            # restitution, default options
+# pipe collision's indices, measured with engine kernel 3 on this project's machine (Intel Xeon,
+# 2.6 GHz; the same with 1 and 2 threads).  The engine gives the same bits on any machine (README
+# "Physics"), so these fail only when the engine's results change, which must bump
+# KERNEL_VERSION (checked above) and these pins together.  Kernel 3 changed only rounding
+# against kernel 2 (slope 79.15216390849643 mm then, pipe 0.3582071659200372).
+PINNED = {120: "7b4b836ad24a525072ade2d27c4053a8bd836ff6", 250: "1018975892eb633c25038f1ebd549f15a4795028"}
+SLOPE_PINNED = 79.15216390814032           # rolling_distance_mm, max_time_s 0.6
+PIPE_PINNED = 0.35820716592003343          # restitution, default options
 
 
 @pytest.mark.parametrize("n_straws,duration_s", [(120, 0.15), (250, 0.1)])
-def test_edem_runs_bit_for_bit_as_before_the_presets(n_straws, duration_s):
+def test_edem_runs_bit_for_bit_as_pinned(n_straws, duration_s):
     from doe_straw.virtual import get_test
 
     opts = {"n_straws": n_straws, "n_spheres": 3, "tube_inner_diameter_mm": 50.0, "tube_height_mm": 30.0,
@@ -176,16 +181,16 @@ def test_edem_runs_bit_for_bit_as_before_the_presets(n_straws, duration_s):
     for backend in (NumbaBackend(threads=1), NumbaBackend(threads=1, contact_model="edem")):
         r = backend.run(short, progress=False)
         assert _digest((r.positions_m, r.quaternions, r.velocities_m_s, r.angular_velocities_rad_s)) == \
-            BEFORE_PRESETS[n_straws]
+            PINNED[n_straws]
 
 
-def test_edem_indices_bit_for_bit_as_before_the_presets():
+def test_edem_indices_bit_for_bit_as_pinned():
     from doe_straw.virtual import get_test
 
     slope = get_test("slope").run(NumbaBackend(threads=1), options={"max_time_s": 0.6}, progress=False)
     pipe = get_test("pipe-collision").run(NumbaBackend(threads=1, contact_model="edem"), progress=False)
-    assert slope.indices["rolling_distance_mm"] == SLOPE_BEFORE
-    assert pipe.indices["restitution"] == PIPE_BEFORE
+    assert slope.indices["rolling_distance_mm"] == SLOPE_PINNED
+    assert pipe.indices["restitution"] == PIPE_PINNED
 
 
 # --------------------------------------------------------------------------------------

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from backends.numba_engine import kernels as K
-from backends.numba_engine.forces import MAXC, detect_wall_contacts
+from backends.numba_engine.forces import MAXC, detect_wall_contacts, triangle_planes
 
 E_STRAW = 2 * 1.0e6 * (1 + 0.4)  # E = 2 G (1 + nu), BRIEF §1
 E_STEEL = 2 * 7.9e10 * (1 + 0.3)
@@ -114,6 +114,36 @@ def test_free_rotation_about_principal_axis_is_exact():
     assert q == pytest.approx((math.cos(ang / 2), 0.0, 0.0, math.sin(ang / 2)), abs=1e-14)
 
 
+@pytest.mark.parametrize("x", [0.0, 1e-9, -3e-6, 2.5e-4, -0.01, 0.03125, -0.03126, 0.2, 1.3, -2.9])
+def test_half_turn_gives_the_half_and_the_full_angle(x):
+    # closed forms: cos, sin of x and 2x against math's libm values (each within about an ulp of
+    # the true value, so the two within 2 ulp, a relative 4.4e-16); |x| <= 2**-5 takes the
+    # series, beyond it detmath; the double angles add the rounding of 1 - 2 s^2 and 2 s c
+    c, s, c2, s2 = K.half_turn(x)
+    assert c == pytest.approx(math.cos(x), rel=4.5e-16, abs=0)
+    assert s == pytest.approx(math.sin(x), rel=4.5e-16, abs=1e-300)
+    assert c2 == pytest.approx(math.cos(2 * x), rel=1e-15, abs=1e-16)
+    assert s2 == pytest.approx(math.sin(2 * x), rel=1e-15, abs=1e-300)
+
+
+def test_world_inverse_inertia_gives_the_angular_velocity_of_the_frame_rotations():
+    # omega = R diag(1/I) R^T L two ways: the symmetric tensor of the body update, and the two
+    # quaternion rotations of omega_world
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        q = rng.normal(size=4)
+        q /= math.sqrt(float(q @ q))
+        inertia = rng.uniform(1e-10, 1e-8, 3)
+        lw = rng.normal(size=3) * 1e-8
+        r = K.quat_matrix(*q)
+        iw = K.inverse_inertia_world(*r, *inertia)
+        w1 = np.array(K.sym_apply(*iw, *lw))
+        w2 = np.array(K.omega_world(*q, *inertia, *lw))
+        assert np.abs(w1 - w2).max() <= 1e-13 * np.abs(w2).max()
+        v = rng.normal(size=3)
+        assert np.array(r).reshape(3, 3) @ v == pytest.approx(K.quat_rotate(*q, *v), rel=1e-14, abs=1e-15)
+
+
 # ---- mesh contacts: no double counting ---------------------------------------------------
 
 
@@ -130,8 +160,10 @@ def _mesh_contacts(verts, tris, centre, r):
     c_n = np.zeros((1, MAXC, 3)); c_d = np.zeros((1, MAXC)); c_p = np.zeros((1, MAXC, 3))
     c_face = np.zeros((1, MAXC), np.bool_)
     c_cnt = np.zeros(1, np.int64)
+    tri_wall = np.zeros(len(tris), np.int64)
+    tri_n, tri_plane = triangle_planes(verts, tris, tri_wall)
     detect_wall_contacts(0, 1, s_pos, s_rad, w_kind, z3, z3, np.zeros(1), np.zeros(1), verts, tris,
-                         np.zeros(len(tris), np.int64), m_start, m_tri, np.zeros(0, np.int64), c_wall, c_n, c_d, c_p, c_face,
+                         tri_wall, tri_n, tri_plane, m_start, m_tri, np.zeros(0, np.int64), c_wall, c_n, c_d, c_p, c_face,
                          c_cnt)
     n = c_cnt[0]
     return n, c_n[0, :n], c_d[0, :n]

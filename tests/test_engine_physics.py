@@ -351,6 +351,38 @@ def test_moving_mesh_wall_pushes_sphere():
     assert (res.wall_forces_n["pusher"][late, 0] <= 0).all()
 
 
+@pytest.mark.parametrize("kind", ["plane", "cylinder"])
+def test_slowly_translating_wall_beyond_the_skin_reaches_and_pushes_sphere(kind):
+    # A slowly translating plane or cylinder is carried by the neighbour lists like a mesh (at
+    # 0.05 m/s it moves ~1e-6 m per step, far below 1/400 of the 1.65 mm skin).  It starts 5 mm
+    # (three skins) from a sphere at rest and nothing else moves, so only the wall's own
+    # displacement can make the lists take it up: if it did not count, the wall would pass
+    # through the sphere.  Once it arrives, the sphere moves with it.
+    ball = sphere_template("ball", STRAW, R)
+    v_wall = 0.05
+    gap0 = 5e-3
+    d0 = _rest_overlap(ball.mass_kg * G, R)
+    if kind == "plane":
+        wall = PlaneWall("pusher", "steel", (-R - gap0, 0.0, 0.0), (1.0, 0.0, 0.0))
+    else:  # a vertical tube around the sphere, its wall gap0 from it on the -x side
+        wall = CylinderWall("pusher", "steel", (0.0, 0.0, -5e-3), (0.0, 0.0, 1.0), R + gap0, 20e-3)
+    sc = _scene([ball], [Body("ball", (0, 0, R - d0))], [FLOOR, wall],
+                [Stage("push", 0.6, motions={"pusher": Motion.translate((v_wall, 0, 0))})],
+                mu_s=0.5, mu_r=0.3, record=Record(interval_s=0.01))
+    res = NumbaBackend().run(sc)
+    t = res.times_s
+    x = res.positions_m[:, 0, 0]
+    # the wall's pushing side (the plane, or the tube's -x side) is at -R - gap0 + v t: it
+    # reaches the sphere at gap0 / v_wall = 0.1 s
+    gap = (x - R) - (-R - gap0 + v_wall * t)
+    assert gap.min() > -0.2 * R  # never passed through
+    late = t >= 0.3
+    mean_speed = (x[late][-1] - x[late][0]) / (t[late][-1] - t[late][0])
+    print(f"\n{kind}: pushed sphere mean speed {mean_speed:.5f} m/s (wall {v_wall}), min gap {gap.min():.2e} m, "
+          f"{res.diagnostics.extra.get('neighbour_rebuilds')} rebuilds")
+    assert mean_speed == pytest.approx(v_wall, rel=0.05)
+
+
 # --------------------------------------------------------------------------------------
 # divergence, stop conditions
 # --------------------------------------------------------------------------------------

@@ -70,14 +70,14 @@ from ..result import RunDiagnostics, RunResult, quaternion_to_matrix
 from ..scene import CylinderWall, MeshWall, PlaneWall, RectangleWall, Scene
 from .clock import (PHASE_NAMES, TM_ADVANCE, TM_BODIES, TM_COLUMNS, TM_FORCES, TM_REACTIONS, TM_REBALANCE,
                     TM_REBUILD, TM_WALLS_UPDATE, cycles)
-from .forces import MAXC, contact_forces_par, contact_forces_ser
+from .forces import MAXC, contact_forces_par, contact_forces_ser, triangle_planes
 from .integrate import bodies_par, bodies_ser, update_walls, wall_pose
 from .kernels import beta_from_restitution, effective_moduli
 from . import presets
 from .neighbours import (bin_spheres, build_pairs_par, build_pairs_ser, build_wall_candidates, chunk_bounds,
                          grid_setup, segment_work, transfer_history)
 
-KERNEL_VERSION = "2"
+KERNEL_VERSION = "3"
 """Bumped whenever the engine's results change (physics, arithmetic, packing, chunking), so that a
 campaign store never reuses a run made under another meaning; part of :meth:`NumbaBackend.version`."""
 
@@ -105,7 +105,7 @@ def _rebuild(S, W, NL, b_first, n_chunks, fp):
     """New neighbour lists (sphere pairs, sphere -> wall candidates) with histories carried over."""
     s_body, s_loc, s_rad, s_mat, s_pos, s_ref = S
     w_kind, w_p, w_n, w_r, w_len = W[0], W[4], W[5], W[6], W[7]
-    verts, verts_ref, tris, moving = W[10], W[11], W[12], W[14]
+    verts, verts_ref, tris, w_tr, brute, tr_ref = W[10], W[11], W[12], W[17], W[23], W[24]
     p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk, p_touch, p_flag = NL
     skin = fp[FP_SKIN]
     rmax = 0.0
@@ -125,10 +125,11 @@ def _rebuild(S, W, NL, b_first, n_chunks, fp):
                                           p_i.shape[0] + p_i.shape[0] // 4 + 64)
     h = transfer_history(p_key, p_i, p_j, p_h, key, pi, pj)
     pch = chunk_bounds(segment_work(seg, pi, pj, s_pos, s_rad), n_chunks) if n_chunks > 1 else chunk_bounds(seg, 1)
-    ms, mt = build_wall_candidates(s_pos, s_rad, skin, w_kind, w_p, w_n, w_r, w_len, moving, verts, tris,
+    ms, mt = build_wall_candidates(s_pos, s_rad, skin, w_kind, w_p, w_n, w_r, w_len, brute, verts, tris,
                                    lo, cell, nx, ny, nz, cs, items)
     s_ref[:, :] = s_pos
     verts_ref[:, :] = verts
+    tr_ref[:, :] = w_tr
     flag = np.zeros(pi.shape[0], np.uint8)  # 1 where a history was carried over (see forces pass 1)
     for k in range(pi.shape[0]):
         for col in range(h.shape[1]):
@@ -146,7 +147,7 @@ def _forces(B, S, W, MV, C, BUF, NL, P, TM):
     b_pos, b_vel, b_q, b_L, b_w, b_mass, b_inertia, b_iso, b_first, b_f, b_t, b_m, b_cmax, b_vp, b_wp, b_r, b_wq = B
     s_body, s_loc, s_rad, s_mat, s_pos, s_ref = S
     (w_kind, w_mat, w_p0, w_n0, w_p, w_n, w_r, w_len, w_vfirst, verts0, verts, verts_ref, tris, tri_wall,
-     moving, w_active, w_rot, w_tr, w_r0, w_t0, tmp) = W
+     moving, w_active, w_rot, w_tr, w_r0, w_t0, tmp, tri_n, tri_plane, brute, tr_ref) = W
     mv_kind, mv_vel, mv_apt, mv_axis, mv_omega, mv_rate, mv_t, mv_list = MV
     sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount = C
     buf_f, buf_t, buf_m, buf_w, wall_f, buf_r = BUF
@@ -156,14 +157,14 @@ def _forces(B, S, W, MV, C, BUF, NL, P, TM):
     if p_chunk.shape[0] > 2:
         contact_forces_par(p_chunk, p_seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
                            b_pos, b_vp, b_wp, b_mass, has_walls, b_chunk, b_first,
-                           w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                           w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                            mv_vel, mv_omega, mv_apt, w_active,
                            sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
                            pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, TM)
     else:
         contact_forces_ser(p_chunk, p_seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
                            b_pos, b_vp, b_wp, b_mass, has_walls, b_chunk, b_first,
-                           w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                           w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                            mv_vel, mv_omega, mv_apt, w_active,
                            sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
                            pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, TM)
@@ -223,7 +224,7 @@ def advance(n_steps, step, stage_step0, B, S, W, MV, C, BUF, NL, P, n_chunks, TM
     (records, checks).  Results do not depend on how a run is cut into blocks.
     """
     (w_kind, w_mat, w_p0, w_n0, w_p, w_n, w_r, w_len, w_vfirst, verts0, verts, verts_ref, tris, tri_wall,
-     moving, w_active, w_rot, w_tr, w_r0, w_t0, tmp) = W
+     moving, w_active, w_rot, w_tr, w_r0, w_t0, tmp, tri_n, tri_plane, brute, tr_ref) = W
     mv_kind, mv_vel, mv_apt, mv_axis, mv_omega, mv_rate, mv_t, mv_list = MV
     fp = P[2]
     err = P[3]
@@ -240,7 +241,8 @@ def advance(n_steps, step, stage_step0, B, S, W, MV, C, BUF, NL, P, n_chunks, TM
     for k in range(n_steps):
         step += 1
         tau = (step - stage_step0) * dt
-        dw = update_walls(tau, moving, w_kind, w_p0, w_n0, w_p, w_n, w_vfirst, verts0, verts, verts_ref,
+        dw = update_walls(tau, moving, brute, tr_ref, w_kind, w_p0, w_n0, w_p, w_n, w_vfirst, verts0, verts, verts_ref,
+                          tris, tri_wall, tri_n,
                           mv_kind, mv_vel, mv_apt, mv_axis, mv_rate, mv_t, w_r0, w_t0, w_rot, w_tr, w_active, tmp)
         t1 = cycles()
         TM[g, TM_WALLS_UPDATE] += t1 - t0
@@ -493,7 +495,8 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
     st.W = [w_kind, w_mat, w_p0, w_n0, w_p0.copy(), w_n0.copy(), w_r, w_len, w_vfirst, verts0, verts0.copy(),
             verts0.copy(), tris, tri_wall, np.zeros(n_w, np.bool_), np.zeros(n_w, np.bool_),
             np.tile(np.eye(3), (n_w, 1, 1)), np.zeros((n_w, 3)), np.tile(np.eye(3), (n_w, 1, 1)),
-            np.zeros((n_w, 3)), np.zeros((3, 3))]
+            np.zeros((n_w, 3)), np.zeros((3, 3)), *triangle_planes(verts0, tris, tri_wall),
+            np.zeros(n_w, np.bool_), np.zeros((n_w, 3))]
     # motions (filled per stage)
     st.MV = [np.zeros(n_w, np.int64), np.zeros((n_w, 3)), np.zeros((n_w, 3)), np.zeros((n_w, 3)),
              np.zeros((n_w, 3)), np.zeros(n_w), np.zeros((n_w, 2)), np.zeros(0, np.int64)]
@@ -660,9 +663,21 @@ class _Run:
                 mv_apt[k] = m.axis_point_m
                 mv_rate[k] = m.rate_rad_s
                 mv_omega[k] = m.rate_rad_s * a
-        # planes and cylinders that move are checked against every sphere at every step; the
-        # others through the neighbour lists
-        st.MV[7] = np.array([k for k in range(st.n_w) if moving[k] and st.W[0][k] != 2], np.int64)
+        # Planes and cylinders go through the neighbour lists, as meshes do, when they stand still
+        # or translate by at most 1/400 of the skin per step (a tube lifted at 0.05 m/s moves
+        # 1.3 um per step against a 1.65 mm skin): their displacement since the last build counts
+        # towards the rebuild criterion, and lists rebuilt for the flow anyway are rarely rebuilt
+        # for them.  Faster ones (a guide struck away at 2 m/s) and rotating ones are checked
+        # against every sphere at every step.
+        dt = float(st.P[2][FP_DT])
+        skin = float(st.P[2][FP_SKIN])
+        brute = st.W[23]
+        for k in range(st.n_w):
+            m = stage.motions.get(self.scene.walls[k].name)
+            slow = (m is not None and m.kind == "translate"
+                    and detmath.norm3(np.asarray(m.velocity_m_s, float)) * dt <= skin / 400.0)
+            brute[k] = bool(moving[k]) and st.W[0][k] != 2 and not slow
+        st.MV[7] = np.array([k for k in range(st.n_w) if brute[k]], np.int64)
 
     def end_stage_pose(self, tau: float) -> None:
         """Walls stand where the stage's motions left them (already so in w_rot/w_tr)."""

@@ -41,6 +41,9 @@ MAXC = 6  # wall contacts (and history slots) per sphere
 MERGE_COS = 0.985  # normals closer than ~10 degrees are one contact
 MATCH_COS = 0.5  # a slot follows its contact while the normal turns less than 60 degrees
 COPLANAR_TOL = 1e-6  # relative to the sphere radius
+# a sphere whose squared distance from a cylinder's axis is below (R - r)^2 (1 - 1e-9) cannot touch it:
+# the margin covers the rounding of |x|^2 - (x.a)^2 against the closest-point computation
+INSIDE_SAFE = 1.0 - 1e-9
 
 # integer parameters ip[...] (the contact-model preset, :mod:`.presets`)
 IP_ROLL_MODE = 0  # lever arm of the edem law: 0 com_distance, 1 perpendicular (2 reduced_radius: other laws)
@@ -356,6 +359,45 @@ def _pair_chunk(c, seg_lo, seg_hi, seg, p_i, p_j, p_key, p_h, p_touch, p_flag,
 
 
 @njit(cache=True, error_model="numpy")
+def triangle_normals(verts, tris, tri_n, only_wall, tri_wall):
+    """Unit normals ``(b - a) x (c - a) / |...|`` of the triangles (of wall ``only_wall``, or all
+    with -1) into ``tri_n``; a degenerate triangle gets a zero normal (it then rejects nothing)."""
+    for t in range(tris.shape[0]):
+        if only_wall >= 0 and tri_wall[t] != only_wall:
+            continue
+        a = tris[t, 0]; b = tris[t, 1]; c = tris[t, 2]
+        ux = verts[b, 0] - verts[a, 0]; uy = verts[b, 1] - verts[a, 1]; uz = verts[b, 2] - verts[a, 2]
+        vx = verts[c, 0] - verts[a, 0]; vy = verts[c, 1] - verts[a, 1]; vz = verts[c, 2] - verts[a, 2]
+        nx = uy * vz - uz * vy; ny = uz * vx - ux * vz; nz = ux * vy - uy * vx
+        nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+        if nn > 0.0:
+            tri_n[t, 0] = nx / nn; tri_n[t, 1] = ny / nn; tri_n[t, 2] = nz / nn
+        else:
+            tri_n[t, 0] = 0.0; tri_n[t, 1] = 0.0; tri_n[t, 2] = 0.0
+
+
+def triangle_planes(verts, tris, tri_wall):
+    """``(tri_n, tri_plane)``: unit normals and plane ids of the triangles.  Triangles of one
+    wall whose normals and offsets agree to 1e-10 (m) share an id; a rigid motion keeps them
+    coplanar, so ids are computed once.  Two coplanar triangles with different ids (a rounding
+    boundary between them) only lose the shortcut that the shared id allows."""
+    tri_n = np.zeros((tris.shape[0], 3))
+    triangle_normals(verts, tris, tri_n, -1, tri_wall)
+    ids: dict = {}
+    tri_plane = np.zeros(tris.shape[0], np.int64)
+    for t in range(tris.shape[0]):
+        n = tri_n[t]
+        if not n.any():
+            tri_plane[t] = -1 - t  # a degenerate triangle is a plane of its own
+            continue
+        a = verts[tris[t, 0]]
+        off = float(a[0] * n[0] + a[1] * n[1] + a[2] * n[2])
+        key = (int(tri_wall[t]),) + tuple(int(round(v * 1e10)) for v in (n[0], n[1], n[2], off))
+        tri_plane[t] = ids.setdefault(key, len(ids))
+    return tri_n, tri_plane
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _add_contact(s, n_c, w, nx, ny, nz, delta, px, py, pz, c_wall, c_n, c_d, c_p):
     """Append a wall contact to sphere s's list, merging with one of the same wall whose normal
     is within MERGE_COS (the deeper one is kept).  Returns the new count."""
@@ -376,13 +418,17 @@ def _add_contact(s, n_c, w, nx, ny, nz, delta, px, py, pz, c_wall, c_n, c_d, c_p
 
 
 @njit(cache=True, error_model="numpy")
-def detect_wall_contacts(lo, hi, s_pos, s_rad, w_kind, w_p, w_n, w_r, w_len, verts, tris, tri_wall,
-                         m_start, m_tri, mv_list, c_wall, c_n, c_d, c_p, c_face, c_cnt):
+def detect_wall_contacts(lo, hi, s_pos, s_rad, w_kind, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n,
+                         tri_plane, m_start, m_tri, mv_list, c_wall, c_n, c_d, c_p, c_face, c_cnt):
     """All wall contacts of spheres lo..hi-1 (deduplicated); their number goes to ``c_cnt[s]``.
 
     Contact points are the middle of the overlap, ``centre - n (r - delta / 2)``.
     """
     n_mv = mv_list.shape[0]
+    n_tri = tris.shape[0]
+    ev = np.empty((n_tri, 4))          # edge and vertex contacts of one sphere: point, squared distance
+    ev_t = np.empty(n_tri, np.int64)   # ... and their triangles
+    face_pl = np.empty(MAXC, np.int64)  # planes (tri_plane) of the sphere's face contacts
     for s in range(lo, hi):
         q0 = m_start[s]
         q1 = m_start[s + 1]
@@ -395,7 +441,7 @@ def detect_wall_contacts(lo, hi, s_pos, s_rad, w_kind, w_p, w_n, w_r, w_len, ver
         qt = q0
         while qt < q1 and m_tri[qt] < 0:
             qt += 1
-        # planes and cylinders: the moving ones, then the listed fixed ones
+        # planes and cylinders: those checked at every step (mv_list), then the listed ones
         for u in range(n_mv + qt - q0):
             w = mv_list[u] if u < n_mv else -m_tri[q0 + u - n_mv] - 1
             kind = w_kind[w]
@@ -408,6 +454,14 @@ def detect_wall_contacts(lo, hi, s_pos, s_rad, w_kind, w_p, w_n, w_r, w_len, ver
                     n_c = _add_contact(s, n_c, w, nx, ny, nz, delta, x - f * nx, y - f * ny, z - f * nz,
                                        c_wall, c_n, c_d, c_p)
             else:  # cylindrical surface
+                # the surface is at least |rho - R| away from a point at distance rho from the axis:
+                # a sphere well inside the tube needs no closest point
+                ex = x - w_p[w, 0]; ey = y - w_p[w, 1]; ez = z - w_p[w, 2]
+                sa = ex * w_n[w, 0] + ey * w_n[w, 1] + ez * w_n[w, 2]
+                rho2 = ex * ex + ey * ey + ez * ez - sa * sa
+                gin = w_r[w] - r
+                if gin > 0.0 and rho2 < gin * gin * INSIDE_SAFE:
+                    continue
                 qx, qy, qz, ok = closest_point_cylinder(x, y, z, w_p[w, 0], w_p[w, 1], w_p[w, 2],
                                                         w_n[w, 0], w_n[w, 1], w_n[w, 2], w_r[w], w_len[w])
                 if ok:
@@ -420,50 +474,84 @@ def detect_wall_contacts(lo, hi, s_pos, s_rad, w_kind, w_p, w_n, w_r, w_len, ver
                         f = r - 0.5 * delta
                         n_c = _add_contact(s, n_c, w, nx, ny, nz, delta, x - f * nx, y - f * ny, z - f * nz,
                                            c_wall, c_n, c_d, c_p)
-        # meshes: faces first, then edges and vertices
+        # meshes: faces first, then edges and vertices.  One closest-point pass over the
+        # candidate triangles: face contacts are added at once, edge and vertex contacts kept
+        # (in candidate order) for the second round, which drops those lying in the plane of a
+        # face contact
         n_face = n_c
-        for phase in range(2):
-            for q in range(qt, q1):
-                t = m_tri[q]
-                a = tris[t, 0]; b = tris[t, 1]; cc = tris[t, 2]
-                qx, qy, qz, reg = closest_point_triangle(
-                    x, y, z, verts[a, 0], verts[a, 1], verts[a, 2], verts[b, 0], verts[b, 1], verts[b, 2],
-                    verts[cc, 0], verts[cc, 1], verts[cc, 2])
-                if (reg == 0) != (phase == 0):
-                    continue
-                dx = x - qx; dy = y - qy; dz = z - qz
-                d2 = dx * dx + dy * dy + dz * dz
-                if not (0.0 < d2 < r * r):
-                    continue
-                d = math.sqrt(d2)
-                nx = dx / d; ny = dy / d; nz = dz / d
-                w = tri_wall[t]
-                if phase == 1:
-                    drop = False
-                    for k in range(n_face, n_c):
-                        if c_wall[s, k] == w and c_face[s, k]:
-                            off = (qx - c_p[s, k, 0]) * c_n[s, k, 0] + (qy - c_p[s, k, 1]) * c_n[s, k, 1] \
-                                + (qz - c_p[s, k, 2]) * c_n[s, k, 2]
-                            # c_p is the mid-overlap point: the face plane lies 0.5*delta above it
-                            off -= 0.5 * c_d[s, k]
-                            if abs(off) < COPLANAR_TOL * r:
-                                drop = True
-                                break
-                    if drop:
-                        continue
-                delta = r - d
-                f = r - 0.5 * delta
-                n_new = _add_contact(s, n_c, w, nx, ny, nz, delta, x - f * nx, y - f * ny, z - f * nz,
-                                     c_wall, c_n, c_d, c_p)
-                if n_new > n_c:
-                    c_face[s, n_c] = phase == 0
-                n_c = n_new
+        n_ev = 0
+        n_pl = 0
+        for q in range(qt, q1):
+            t = m_tri[q]
+            a = tris[t, 0]; b = tris[t, 1]; cc = tris[t, 2]
+            # no contact with a triangle whose plane is r or more away; and none to add from one
+            # coplanar with a face contact already found (a face contact there merges with it, an
+            # edge or vertex contact lies in its plane and is dropped below)
+            dpl = (x - verts[a, 0]) * tri_n[t, 0] + (y - verts[a, 1]) * tri_n[t, 1] + (z - verts[a, 2]) * tri_n[t, 2]
+            if abs(dpl) >= r:
+                continue
+            pid = tri_plane[t]
+            seen = False
+            for k in range(n_pl):
+                if face_pl[k] == pid:
+                    seen = True
+                    break
+            if seen:
+                continue
+            qx, qy, qz, reg = closest_point_triangle(
+                x, y, z, verts[a, 0], verts[a, 1], verts[a, 2], verts[b, 0], verts[b, 1], verts[b, 2],
+                verts[cc, 0], verts[cc, 1], verts[cc, 2])
+            dx = x - qx; dy = y - qy; dz = z - qz
+            d2 = dx * dx + dy * dy + dz * dz
+            if not (0.0 < d2 < r * r):
+                continue
+            if reg != 0:
+                ev[n_ev, 0] = qx; ev[n_ev, 1] = qy; ev[n_ev, 2] = qz; ev[n_ev, 3] = d2
+                ev_t[n_ev] = t
+                n_ev += 1
+                continue
+            d = math.sqrt(d2)
+            nx = dx / d; ny = dy / d; nz = dz / d
+            delta = r - d
+            f = r - 0.5 * delta
+            n_new = _add_contact(s, n_c, tri_wall[t], nx, ny, nz, delta, x - f * nx, y - f * ny, z - f * nz,
+                                 c_wall, c_n, c_d, c_p)
+            if n_new > n_c:
+                c_face[s, n_c] = True
+            n_c = n_new
+            if n_pl < MAXC:
+                face_pl[n_pl] = pid
+                n_pl += 1
+        for e in range(n_ev):
+            qx = ev[e, 0]; qy = ev[e, 1]; qz = ev[e, 2]
+            w = tri_wall[ev_t[e]]
+            drop = False
+            for k in range(n_face, n_c):
+                if c_wall[s, k] == w and c_face[s, k]:
+                    off = (qx - c_p[s, k, 0]) * c_n[s, k, 0] + (qy - c_p[s, k, 1]) * c_n[s, k, 1] \
+                        + (qz - c_p[s, k, 2]) * c_n[s, k, 2]
+                    # c_p is the mid-overlap point: the face plane lies 0.5*delta above it
+                    off -= 0.5 * c_d[s, k]
+                    if abs(off) < COPLANAR_TOL * r:
+                        drop = True
+                        break
+            if drop:
+                continue
+            d = math.sqrt(ev[e, 3])
+            nx = (x - qx) / d; ny = (y - qy) / d; nz = (z - qz) / d
+            delta = r - d
+            f = r - 0.5 * delta
+            n_new = _add_contact(s, n_c, w, nx, ny, nz, delta, x - f * nx, y - f * ny, z - f * nz,
+                                 c_wall, c_n, c_d, c_p)
+            if n_new > n_c:
+                c_face[s, n_c] = False
+            n_c = n_new
         c_cnt[s] = n_c
 
 
 @njit(cache=True, error_model="numpy")
 def _wall_chunk(c, b_lo, b_hi, b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, b_mass,
-                w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                 mv_vel, mv_omega, mv_apt, w_active,
                 sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
                 pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err):
@@ -476,7 +564,7 @@ def _wall_chunk(c, b_lo, b_hi, b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, 
     tang = ip[IP_TANG]
     n_hist = sl_h.shape[2]
     detect_wall_contacts(b_first[b_lo], b_first[b_hi], s_pos, s_rad, w_kind, w_p, w_n, w_r, w_len, verts, tris,
-                         tri_wall, m_start, m_tri, mv_list, c_wall, c_n, c_d, c_p, c_face, c_cnt)
+                         tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list, c_wall, c_n, c_d, c_p, c_face, c_cnt)
     for bb in range(b_lo, b_hi):
         s0 = b_first[bb]
         s1 = b_first[bb + 1]
@@ -603,7 +691,7 @@ def _wall_chunk(c, b_lo, b_hi, b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, 
 @njit(cache=True, error_model="numpy")
 def _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
                    b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
-                   w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                   w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                    mv_vel, mv_omega, mv_apt, w_active,
                    sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
                    pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, tm):
@@ -616,7 +704,7 @@ def _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos
     tm[c, TM_PAIRS] += t1 - t0
     if has_walls:
         _wall_chunk(c, b_chunk[c], b_chunk[c + 1], b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, b_mass,
-                    w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                    w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                     mv_vel, mv_omega, mv_apt, w_active,
                     sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
                     pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err)
@@ -626,7 +714,7 @@ def _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos
 @njit(cache=True, parallel=True, error_model="numpy")
 def contact_forces_par(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
                        b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
-                       w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                       w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                        mv_vel, mv_omega, mv_apt, w_active,
                        sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
                        pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, tm):
@@ -636,7 +724,7 @@ def contact_forces_par(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_po
     for c in prange(nc):
         _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
                        b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
-                       w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                       w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                        mv_vel, mv_omega, mv_apt, w_active,
                        sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
                        pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, tm)
@@ -645,7 +733,7 @@ def contact_forces_par(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_po
 @njit(cache=True, error_model="numpy")
 def contact_forces_ser(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
                        b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
-                       w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                       w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                        mv_vel, mv_omega, mv_apt, w_active,
                        sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
                        pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, tm):
@@ -654,7 +742,7 @@ def contact_forces_ser(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_po
     for c in range(nc):
         _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
                        b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
-                       w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, m_start, m_tri, mv_list,
+                       w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                        mv_vel, mv_omega, mv_apt, w_active,
                        sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
                        pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, tm)

@@ -22,7 +22,9 @@ import numpy as np
 from numba import njit, prange
 
 from .. import detmath
-from .kernels import free_rotation, omega_world, quat_rotate, quat_rotate_inv, spherical_rotation
+from .forces import triangle_normals
+from .kernels import (free_rotation, inverse_inertia_world, omega_world, quat_matrix, quat_rotate, quat_rotate_inv,
+                      spherical_rotation, sym_apply)
 
 # fp indices used here (see engine.FP_*)
 FP_DT = 0
@@ -62,6 +64,28 @@ def rolling_impulse(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz, m_roll, h, iso):
                 wx = lx / ix; wy = ly / ix; wz = lz / ix
             else:
                 wx, wy, wz = omega_world(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz)
+    return lx, ly, lz, wx, wy, wz
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def rolling_impulse_w(i00, i01, i02, i11, i12, i22, lx, ly, lz, m_roll, h):
+    """:func:`rolling_impulse` of a body with anisotropic inertia, given its world inverse
+    inertia tensor (:func:`.kernels.inverse_inertia_world`, fixed while the orientation is):
+    ``omega = I_w^-1 L`` and ``w_hat . I^-1 w_hat = w_hat . I_w^-1 w_hat`` are symmetric
+    products, with no rotation between frames.  Returns the new ``(L, omega)`` (world)."""
+    wx, wy, wz = sym_apply(i00, i01, i02, i11, i12, i22, lx, ly, lz)
+    if m_roll > 0.0 and h > 0.0:
+        wn = math.sqrt(wx * wx + wy * wy + wz * wz)
+        if wn > 0.0:
+            f = 1.0 / wn
+            ux = wx * f; uy = wy * f; uz = wz * f
+            jx, jy, jz = sym_apply(i00, i01, i02, i11, i12, i22, ux, uy, uz)
+            m_stop = wn / (h * (ux * jx + uy * jy + uz * jz))
+            if m_roll > m_stop:
+                m_roll = m_stop
+            k = m_roll * h
+            lx -= k * ux; ly -= k * uy; lz -= k * uz
+            wx, wy, wz = sym_apply(i00, i01, i02, i11, i12, i22, lx, ly, lz)
     return lx, ly, lz, wx, wy, wz
 
 
@@ -150,13 +174,21 @@ def _bodies_range(lo, hi, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_
             im = h / b_mass[b]
             vx = b_vel[b, 0]; vy = b_vel[b, 1]; vz = b_vel[b, 2]
             lx = b_L[b, 0]; ly = b_L[b, 1]; lz = b_L[b, 2]
+            if not iso:
+                r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_matrix(b_q[b, 0], b_q[b, 1], b_q[b, 2], b_q[b, 3])
+                i00, i01, i02, i11, i12, i22 = inverse_inertia_world(r00, r01, r02, r10, r11, r12, r20, r21, r22,
+                                                                     b_inertia[b, 0], b_inertia[b, 1], b_inertia[b, 2])
             for _ in range(n_kick):
                 vx += im * fx + gkx
                 vy += im * fy + gky
                 vz += im * fz + gkz
-                lx, ly, lz, wx, wy, wz = rolling_impulse(b_q[b, 0], b_q[b, 1], b_q[b, 2], b_q[b, 3],
-                                                         b_inertia[b, 0], b_inertia[b, 1], b_inertia[b, 2],
-                                                         lx + h * tx, ly + h * ty, lz + h * tz, m, h, iso)
+                if iso:
+                    lx, ly, lz, wx, wy, wz = rolling_impulse(b_q[b, 0], b_q[b, 1], b_q[b, 2], b_q[b, 3],
+                                                             b_inertia[b, 0], b_inertia[b, 1], b_inertia[b, 2],
+                                                             lx + h * tx, ly + h * ty, lz + h * tz, m, h, iso)
+                else:
+                    lx, ly, lz, wx, wy, wz = rolling_impulse_w(i00, i01, i02, i11, i12, i22, lx + h * tx,
+                                                               ly + h * ty, lz + h * tz, m, h)
                 if couples:
                     lx, ly, lz, wx, wy, wz = couple_impulse(b_q[b, 0], b_q[b, 1], b_q[b, 2], b_q[b, 3],
                                                             b_inertia[b, 0], b_inertia[b, 1], b_inertia[b, 2],
@@ -182,7 +214,13 @@ def _bodies_range(lo, hi, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_
             else:
                 if lx != 0.0 or ly != 0.0 or lz != 0.0:
                     qw, qx, qy, qz = free_rotation(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz, dt)
-                wx, wy, wz = omega_world(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz)
+            if kind != 2:
+                # one rotation matrix for the sphere centres, the angular velocity and its prediction
+                r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_matrix(qw, qx, qy, qz)
+            if not iso:
+                i00, i01, i02, i11, i12, i22 = inverse_inertia_world(r00, r01, r02, r10, r11, r12, r20, r21, r22,
+                                                                     ix, iy, iz)
+                wx, wy, wz = sym_apply(i00, i01, i02, i11, i12, i22, lx, ly, lz)
                 b_w[b, 0] = wx; b_w[b, 1] = wy; b_w[b, 2] = wz
             b_q[b, 0] = qw; b_q[b, 1] = qx; b_q[b, 2] = qy; b_q[b, 3] = qz
             if predict:
@@ -195,8 +233,12 @@ def _bodies_range(lo, hi, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_
                 b_vp[b, 2] = b_vel[b, 2] + im * b_f[b, 2] + gdz
                 tx = b_t[b, 0]; ty = b_t[b, 1]; tz = b_t[b, 2]
                 if tx != 0.0 or ty != 0.0 or tz != 0.0:
-                    plx, ply, plz, wx, wy, wz = rolling_impulse(qw, qx, qy, qz, ix, iy, iz, lx + hd * tx,
-                                                                ly + hd * ty, lz + hd * tz, b_m[b], hd, iso)
+                    if iso:
+                        plx, ply, plz, wx, wy, wz = rolling_impulse(qw, qx, qy, qz, ix, iy, iz, lx + hd * tx,
+                                                                    ly + hd * ty, lz + hd * tz, b_m[b], hd, iso)
+                    else:
+                        plx, ply, plz, wx, wy, wz = rolling_impulse_w(i00, i01, i02, i11, i12, i22, lx + hd * tx,
+                                                                      ly + hd * ty, lz + hd * tz, b_m[b], hd)
                 else:
                     plx = lx; ply = ly; plz = lz
                 if couples:
@@ -226,8 +268,10 @@ def _bodies_range(lo, hi, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_
                     dmax = d2
             else:
                 for s in range(s0, b_first[b + 1]):
-                    ax, ay, az = quat_rotate(qw, qx, qy, qz, s_loc[s, 0], s_loc[s, 1], s_loc[s, 2])
-                    x = px + ax; y = py + ay; z = pz + az
+                    ux = s_loc[s, 0]; uy = s_loc[s, 1]; uz = s_loc[s, 2]
+                    x = px + (r00 * ux + r01 * uy + r02 * uz)
+                    y = py + (r10 * ux + r11 * uy + r12 * uz)
+                    z = pz + (r20 * ux + r21 * uy + r22 * uz)
                     s_pos[s, 0] = x; s_pos[s, 1] = y; s_pos[s, 2] = z
                     dx = x - s_ref[s, 0]; dy = y - s_ref[s, 1]; dz = z - s_ref[s, 2]
                     d2 = dx * dx + dy * dy + dz * dz
@@ -267,18 +311,6 @@ def bodies_ser(b_chunk, c_max, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_
     return _bodies_range(0, b_pos.shape[0], n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_L, b_w, b_mass,
                          b_inertia, b_iso, b_first, s_loc, s_pos, s_ref, b_f, b_t, b_m, b_vp, b_wp, b_r, b_wq,
                          buf_f, buf_t, buf_m, buf_r, fp, err)
-
-
-@njit(cache=True, error_model="numpy")
-def sphere_positions(b_pos, b_q, b_first, s_loc, s_pos):
-    """World sphere centres from body poses (no displacement bookkeeping)."""
-    for b in range(b_pos.shape[0]):
-        qw = b_q[b, 0]; qx = b_q[b, 1]; qy = b_q[b, 2]; qz = b_q[b, 3]
-        for s in range(b_first[b], b_first[b + 1]):
-            ax, ay, az = quat_rotate(qw, qx, qy, qz, s_loc[s, 0], s_loc[s, 1], s_loc[s, 2])
-            s_pos[s, 0] = b_pos[b, 0] + ax
-            s_pos[s, 1] = b_pos[b, 1] + ay
-            s_pos[s, 2] = b_pos[b, 2] + az
 
 
 # --------------------------------------------------------------------------------------
@@ -328,10 +360,11 @@ def wall_pose(w, tau, mv_kind, mv_vel, mv_apt, mv_axis, mv_rate, mv_t, w_r0, w_t
 
 
 @njit(cache=True, error_model="numpy")
-def update_walls(tau, moving, w_kind, w_p0, w_n0, w_p, w_n, w_vfirst, verts0, verts, verts_ref,
-                 mv_kind, mv_vel, mv_apt, mv_axis, mv_rate, mv_t, w_r0, w_t0, w_rot, w_tr, w_active, tmp):
-    """Move the walls to stage time ``tau``; returns the largest mesh-vertex displacement since
-    the last neighbour build (m)."""
+def update_walls(tau, moving, brute, tr_ref, w_kind, w_p0, w_n0, w_p, w_n, w_vfirst, verts0, verts, verts_ref, tris,
+                 tri_wall, tri_n, mv_kind, mv_vel, mv_apt, mv_axis, mv_rate, mv_t, w_r0, w_t0, w_rot, w_tr, w_active, tmp):
+    """Move the walls to stage time ``tau`` (a moving mesh's triangle normals with it); returns the
+    largest displacement since the last neighbour build (m) of a mesh vertex or of a translating
+    plane or cylinder that the neighbour lists carry (not ``brute``, checked at every step)."""
     dmax = 0.0
     for w in range(w_kind.shape[0]):
         if not moving[w]:
@@ -350,6 +383,7 @@ def update_walls(tau, moving, w_kind, w_p0, w_n0, w_p, w_n, w_vfirst, verts0, ve
                     d2 += (x - verts_ref[v, i]) ** 2
                 if d2 > dmax:
                     dmax = d2
+            triangle_normals(verts, tris, tri_n, w, tri_wall)
         else:
             for i in range(3):
                 x = w_tr[w, i]
@@ -359,4 +393,10 @@ def update_walls(tau, moving, w_kind, w_p0, w_n0, w_p, w_n, w_vfirst, verts0, ve
                     y += w_rot[w, i, k] * w_n0[w, k]
                 w_p[w, i] = x
                 w_n[w, i] = y
+            if not brute[w]:
+                d2 = 0.0
+                for i in range(3):
+                    d2 += (w_tr[w, i] - tr_ref[w, i]) ** 2
+                if d2 > dmax:
+                    dmax = d2
     return math.sqrt(dmax)

@@ -256,6 +256,40 @@ def omega_world(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz):
     return quat_rotate(qw, qx, qy, qz, bx / ix, by / iy, bz / iz)
 
 
+# half rotation angles up to 2**-5 rad (a body turning at 2 400 rad/s over a step of 26 us)
+# take the series below; the first neglected terms, x^9/9! of sin and x^10/10! of cos, are
+# below 3e-18 of the value there, a fortieth of an ulp
+SERIES_MAX_X2 = 2.0 ** -10
+_S3 = -1.0 / 6.0
+_S5 = 1.0 / 120.0
+_S7 = -1.0 / 5040.0
+_C2 = -0.5
+_C4 = 1.0 / 24.0
+_C6 = -1.0 / 720.0
+_C8 = 1.0 / 40320.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def half_turn(x):
+    """``(cos x, sin x, cos 2x, sin 2x)`` for the half angle ``x`` of a rotation.
+
+    The quaternion of a rotation by ``2x`` is ``(cos x, sin x u)``, and the rotation of a
+    vector by it needs ``cos 2x`` and ``sin 2x``: both come from the half angle by
+    ``cos 2x = 1 - 2 sin^2 x`` and ``sin 2x = 2 sin x cos x``, so one sine-cosine pair serves
+    both.  Small angles (every step of a straw but the fastest spins) take Taylor polynomials
+    evaluated by Horner's rule in ``+``/``*`` only, the rest :mod:`detmath`; either way the
+    same bits on every machine.
+    """
+    x2 = x * x
+    if x2 <= SERIES_MAX_X2:
+        s = x + x * x2 * (_S3 + x2 * (_S5 + x2 * _S7))
+        c = 1.0 + x2 * (_C2 + x2 * (_C4 + x2 * (_C6 + x2 * _C8)))
+    else:
+        c = detmath.cos(x)
+        s = detmath.sin(x)
+    return c, s, 1.0 - 2.0 * (s * s), 2.0 * (s * c)
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def free_rotation(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz, dt):
     """Advance the orientation of a free rigid body by ``dt`` at fixed world angular momentum.
@@ -263,38 +297,59 @@ def free_rotation(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz, dt):
     Symplectic splitting of the free rotor (Dullweber, Leimkuhler & McLachlan 1997):
     exact rotations about the body axes x(dt/2) y(dt/2) z(dt) y(dt/2) x(dt/2).  The world
     angular momentum is conserved exactly; energy has bounded O(dt^2) error, no drift.
+    Each sub-rotation by ``phi`` turns the body-frame momentum by ``-phi`` and multiplies the
+    orientation by the axis quaternion ``(cos phi/2, sin phi/2 e_k)``, written out with the
+    axis's zero components left out.
     """
     bx, by, bz = quat_rotate_inv(qw, qx, qy, qz, lx, ly, lz)
+    hx = 0.25 * dt / ix   # half the half-angle rate factor of the x and y sub-rotations
+    hy = 0.25 * dt / iy
+    hz = 0.5 * dt / iz
     for k in range(5):
         if k == 0 or k == 4:
-            ax = 0
-            tau = 0.5 * dt
+            ch, sh, c, s = half_turn(hx * bx)
+            by, bz = c * by + s * bz, c * bz - s * by
+            qw, qx, qy, qz = qw * ch - qx * sh, qw * sh + qx * ch, qy * ch + qz * sh, qz * ch - qy * sh
         elif k == 1 or k == 3:
-            ax = 1
-            tau = 0.5 * dt
+            ch, sh, c, s = half_turn(hy * by)
+            bz, bx = c * bz + s * bx, c * bx - s * bz
+            qw, qx, qy, qz = qw * ch - qy * sh, qx * ch - qz * sh, qw * sh + qy * ch, qx * sh + qz * ch
         else:
-            ax = 2
-            tau = dt
-        if ax == 0:
-            phi = tau * bx / ix
-            c = detmath.cos(phi)
-            s = detmath.sin(phi)
-            by, bz = c * by + s * bz, -s * by + c * bz
-            qw, qx, qy, qz = quat_mul(qw, qx, qy, qz, detmath.cos(0.5 * phi), detmath.sin(0.5 * phi), 0.0, 0.0)
-        elif ax == 1:
-            phi = tau * by / iy
-            c = detmath.cos(phi)
-            s = detmath.sin(phi)
-            bz, bx = c * bz + s * bx, -s * bz + c * bx
-            qw, qx, qy, qz = quat_mul(qw, qx, qy, qz, detmath.cos(0.5 * phi), 0.0, detmath.sin(0.5 * phi), 0.0)
-        else:
-            phi = tau * bz / iz
-            c = detmath.cos(phi)
-            s = detmath.sin(phi)
-            bx, by = c * bx + s * by, -s * bx + c * by
-            qw, qx, qy, qz = quat_mul(qw, qx, qy, qz, detmath.cos(0.5 * phi), 0.0, 0.0, detmath.sin(0.5 * phi))
-    nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-    return qw / nq, qx / nq, qy / nq, qz / nq
+            ch, sh, c, s = half_turn(hz * bz)
+            bx, by = c * bx + s * by, c * by - s * bx
+            qw, qx, qy, qz = qw * ch - qz * sh, qx * ch + qy * sh, qy * ch - qx * sh, qw * sh + qz * ch
+    f = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    return qw * f, qx * f, qy * f, qz * f
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def quat_matrix(qw, qx, qy, qz):
+    """Rotation matrix (body -> world, row-major) of a unit quaternion."""
+    xx = qx * qx; yy = qy * qy; zz = qz * qz
+    xy = qx * qy; xz = qx * qz; yz = qy * qz
+    wx = qw * qx; wy = qw * qy; wz = qw * qz
+    return (1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy),
+            2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx),
+            2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def inverse_inertia_world(r00, r01, r02, r10, r11, r12, r20, r21, r22, ix, iy, iz):
+    """World inverse inertia tensor ``R diag(1/I) R^T`` (its six independent entries
+    ``00 01 02 11 12 22``), so that ``omega = I_w^-1 L`` is one symmetric product."""
+    ax = 1.0 / ix; ay = 1.0 / iy; az = 1.0 / iz
+    c00 = r00 * ax; c01 = r01 * ay; c02 = r02 * az
+    c10 = r10 * ax; c11 = r11 * ay; c12 = r12 * az
+    c20 = r20 * ax; c21 = r21 * ay; c22 = r22 * az
+    return (c00 * r00 + c01 * r01 + c02 * r02, c00 * r10 + c01 * r11 + c02 * r12, c00 * r20 + c01 * r21 + c02 * r22,
+            c10 * r10 + c11 * r11 + c12 * r12, c10 * r20 + c11 * r21 + c12 * r22,
+            c20 * r20 + c21 * r21 + c22 * r22)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def sym_apply(a00, a01, a02, a11, a12, a22, vx, vy, vz):
+    """``A v`` for a symmetric 3x3 ``A`` given by its six entries."""
+    return (a00 * vx + a01 * vy + a02 * vz, a01 * vx + a11 * vy + a12 * vz, a02 * vx + a12 * vy + a22 * vz)
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -269,13 +269,13 @@ def chunk_bounds(weights_start, n_chunks):
 
 
 @njit(cache=True)
-def build_wall_candidates(pos, rad, skin, w_kind, w_p, w_n, w_r, w_len, moving, verts, tris,
+def build_wall_candidates(pos, rad, skin, w_kind, w_p, w_n, w_r, w_len, brute, verts, tris,
                           lo, cell, nx, ny, nz, cell_start, items):
     """Sphere -> wall candidates with gap < skin, CSR ``(m_start (n+1,), m_tri)``.
 
     For each sphere the entries are first the fixed planes and cylinders, encoded ``-(w+1)``,
-    then the mesh triangles (index >= 0).  Moving planes and cylinders are not listed: they
-    are checked against every sphere at every step.
+    then the mesh triangles (index >= 0).  Planes and cylinders flagged ``brute`` (fast or
+    rotating motions) are not listed: they are checked against every sphere at every step.
     """
     n = pos.shape[0]
     nt = tris.shape[0]
@@ -301,7 +301,7 @@ def build_wall_candidates(pos, rad, skin, w_kind, w_p, w_n, w_r, w_len, moving, 
             x = pos[i, 0]; y = pos[i, 1]; z = pos[i, 2]
             lim = rad[i] + skin
             for w in range(n_w):
-                if moving[w] or w_kind[w] == 2:
+                if brute[w] or w_kind[w] == 2:
                     continue
                 if w_kind[w] == 0:
                     d = (x - w_p[w, 0]) * w_n[w, 0] + (y - w_p[w, 1]) * w_n[w, 1] + (z - w_p[w, 2]) * w_n[w, 2]

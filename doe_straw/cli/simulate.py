@@ -4,7 +4,7 @@ JSON of ``simulate --json``::
 
     {"test": "drop", "backend": "numba",
      "backend_options": {"contact_model": "liggghts-cdt"},    # as given (--backend-option, --threads)
-     "backend_version": "numba-engine 2 (numba 0.68.1; contact model liggghts-cdt r1)",
+     "backend_version": "numba-engine 3 (numba 0.68.1; contact model liggghts-cdt r1)",
      "contact_model": "liggghts-cdt",                          # numba only: the preset that ran
      "indices": {"rebound_height_mm": 9.2, ...},
      "diagnostics": {"simulated_time_s": .., "steps": .., "wall_time_s": .., "at_rest": ..,
