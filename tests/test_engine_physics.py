@@ -324,20 +324,25 @@ def test_sphere_held_on_slope_by_rolling_friction():
 # --------------------------------------------------------------------------------------
 
 
-def test_moving_mesh_wall_pushes_sphere():
+def _pushed_sphere(pusher, v_wall):
+    """A sphere at rest on the floor, 0.6 s of the wall ``pusher`` translating at ``v_wall``
+    along +x; returns the run, its times and the sphere's x."""
     ball = sphere_template("ball", STRAW, R)
+    d0 = _rest_overlap(ball.mass_kg * G, R)
+    sc = _scene([ball], [Body("ball", (0, 0, R - d0))], [FLOOR, pusher],
+                [Stage("push", 0.6, motions={pusher.name: Motion.translate((v_wall, 0, 0))})],
+                mu_s=0.5, mu_r=0.3, record=Record(interval_s=0.01))
+    res = NumbaBackend().run(sc)
+    return res, res.times_s, res.positions_m[:, 0, 0]
+
+
+def test_moving_mesh_wall_pushes_sphere():
     # a vertical square pusher (2 triangles) whose diagonal passes through the contact point
     x0 = -R - 1e-3
     verts = np.array([(x0, -5e-3, -2.25e-3), (x0, 5e-3, -2.25e-3), (x0, 5e-3, 7.75e-3), (x0, -5e-3, 7.75e-3)])
     pusher = MeshWall("pusher", "steel", verts, np.array([[0, 1, 2], [0, 2, 3]]))
     v_wall = 0.05
-    d0 = _rest_overlap(ball.mass_kg * G, R)
-    sc = _scene([ball], [Body("ball", (0, 0, R - d0))], [FLOOR, pusher],
-                [Stage("push", 0.6, motions={"pusher": Motion.translate((v_wall, 0, 0))})],
-                mu_s=0.5, mu_r=0.3, record=Record(interval_s=0.01))
-    res = NumbaBackend().run(sc)
-    t = res.times_s
-    x = res.positions_m[:, 0, 0]
+    res, t, x = _pushed_sphere(pusher, v_wall)
     wall_x = x0 + v_wall * t
     gap = x - R - wall_x
     assert gap.min() > -0.2 * R  # never pushed through the wall
@@ -358,20 +363,13 @@ def test_slowly_translating_wall_beyond_the_skin_reaches_and_pushes_sphere(kind)
     # (three skins) from a sphere at rest and nothing else moves, so only the wall's own
     # displacement can make the lists take it up: if it did not count, the wall would pass
     # through the sphere.  Once it arrives, the sphere moves with it.
-    ball = sphere_template("ball", STRAW, R)
     v_wall = 0.05
     gap0 = 5e-3
-    d0 = _rest_overlap(ball.mass_kg * G, R)
     if kind == "plane":
         wall = PlaneWall("pusher", "steel", (-R - gap0, 0.0, 0.0), (1.0, 0.0, 0.0))
     else:  # a vertical tube around the sphere, its wall gap0 from it on the -x side
         wall = CylinderWall("pusher", "steel", (0.0, 0.0, -5e-3), (0.0, 0.0, 1.0), R + gap0, 20e-3)
-    sc = _scene([ball], [Body("ball", (0, 0, R - d0))], [FLOOR, wall],
-                [Stage("push", 0.6, motions={"pusher": Motion.translate((v_wall, 0, 0))})],
-                mu_s=0.5, mu_r=0.3, record=Record(interval_s=0.01))
-    res = NumbaBackend().run(sc)
-    t = res.times_s
-    x = res.positions_m[:, 0, 0]
+    res, t, x = _pushed_sphere(wall, v_wall)
     # the wall's pushing side (the plane, or the tube's -x side) is at -R - gap0 + v t: it
     # reaches the sphere at gap0 / v_wall = 0.1 s
     gap = (x - R) - (-R - gap0 + v_wall * t)
