@@ -18,12 +18,11 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit, prange
 
 from .. import detmath
 from .forces import triangle_normals
-from .kernels import (free_rotation, inverse_inertia_world, omega_world, quat_matrix, quat_rotate, quat_rotate_inv,
+from .kernels import (free_rotation, inverse_inertia_world, omega_world, quat_matrix, quat_rotate_inv,
                       spherical_rotation, sym_apply)
 
 # fp indices used here (see engine.FP_*)
@@ -36,40 +35,29 @@ FP_COUPLES = 13
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def rolling_impulse(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz, m_roll, h, iso):
-    """Apply the rolling-friction impulse ``-min(M, M_stop) h w_hat`` to the angular momentum.
+def rolling_impulse(ix, lx, ly, lz, m_roll, h):
+    """Apply the rolling-friction impulse ``-min(M, M_stop) h w_hat`` to the angular momentum of
+    a body with isotropic inertia ``ix``.
 
-    ``M_stop = |w| / (h w_hat . I^-1 w_hat)`` just stops the rotation about ``w_hat``.
-    ``iso`` (isotropic inertia) skips the frame rotations.  Returns the new ``(L, omega)``
-    (world).
+    ``M_stop = |w| / (h w_hat . I^-1 w_hat)`` just stops the rotation about ``w_hat``.  Returns
+    the new ``(L, omega)`` (world).  Anisotropic bodies: :func:`rolling_impulse_w`.
     """
-    if iso:
-        wx = lx / ix; wy = ly / ix; wz = lz / ix
-    else:
-        wx, wy, wz = omega_world(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz)
+    wx = lx / ix; wy = ly / ix; wz = lz / ix
     if m_roll > 0.0 and h > 0.0:
         wn = math.sqrt(wx * wx + wy * wy + wz * wz)
         if wn > 0.0:
             ux = wx / wn; uy = wy / wn; uz = wz / wn
-            if iso:
-                a = 1.0 / ix
-            else:
-                bx, by, bz = quat_rotate_inv(qw, qx, qy, qz, ux, uy, uz)
-                a = bx * bx / ix + by * by / iy + bz * bz / iz
-            m_stop = wn / (h * a)
+            m_stop = wn / (h * (1.0 / ix))
             if m_roll > m_stop:
                 m_roll = m_stop
             lx -= m_roll * h * ux; ly -= m_roll * h * uy; lz -= m_roll * h * uz
-            if iso:
-                wx = lx / ix; wy = ly / ix; wz = lz / ix
-            else:
-                wx, wy, wz = omega_world(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz)
+            wx = lx / ix; wy = ly / ix; wz = lz / ix
     return lx, ly, lz, wx, wy, wz
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def rolling_impulse_w(i00, i01, i02, i11, i12, i22, lx, ly, lz, m_roll, h):
-    """:func:`rolling_impulse` of a body with anisotropic inertia, given its world inverse
+    """The rolling impulse of :func:`rolling_impulse` for a body with anisotropic inertia, given its world inverse
     inertia tensor (:func:`.kernels.inverse_inertia_world`, fixed while the orientation is):
     ``omega = I_w^-1 L`` and ``w_hat . I^-1 w_hat = w_hat . I_w^-1 w_hat`` are symmetric
     products, with no rotation between frames.  Returns the new ``(L, omega)`` (world)."""
@@ -183,9 +171,8 @@ def _bodies_range(lo, hi, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_
                 vy += im * fy + gky
                 vz += im * fz + gkz
                 if iso:
-                    lx, ly, lz, wx, wy, wz = rolling_impulse(b_q[b, 0], b_q[b, 1], b_q[b, 2], b_q[b, 3],
-                                                             b_inertia[b, 0], b_inertia[b, 1], b_inertia[b, 2],
-                                                             lx + h * tx, ly + h * ty, lz + h * tz, m, h, iso)
+                    lx, ly, lz, wx, wy, wz = rolling_impulse(b_inertia[b, 0], lx + h * tx, ly + h * ty,
+                                                             lz + h * tz, m, h)
                 else:
                     lx, ly, lz, wx, wy, wz = rolling_impulse_w(i00, i01, i02, i11, i12, i22, lx + h * tx,
                                                                ly + h * ty, lz + h * tz, m, h)
@@ -234,8 +221,8 @@ def _bodies_range(lo, hi, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_
                 tx = b_t[b, 0]; ty = b_t[b, 1]; tz = b_t[b, 2]
                 if tx != 0.0 or ty != 0.0 or tz != 0.0:
                     if iso:
-                        plx, ply, plz, wx, wy, wz = rolling_impulse(qw, qx, qy, qz, ix, iy, iz, lx + hd * tx,
-                                                                    ly + hd * ty, lz + hd * tz, b_m[b], hd, iso)
+                        plx, ply, plz, wx, wy, wz = rolling_impulse(ix, lx + hd * tx, ly + hd * ty,
+                                                                    lz + hd * tz, b_m[b], hd)
                     else:
                         plx, ply, plz, wx, wy, wz = rolling_impulse_w(i00, i01, i02, i11, i12, i22, lx + hd * tx,
                                                                       ly + hd * ty, lz + hd * tz, b_m[b], hd)
