@@ -92,7 +92,8 @@ FP_DT, FP_MAXOV, FP_GX, FP_SKIN = 0, 1, 2, 11
 FP_DOM_LO, FP_DOM_HI = 5, 8
 FP_PREDICT = 12  # 1.0: contact velocities predicted at the end of the step; 0.0: mid-step (LIGGGHTS)
 FP_COUPLES = 13  # 1.0: edem-rvd's rolling couples (buf_r) are applied, limited, in the kick
-N_FP = 14
+FP_THREADS = 14  # threads of the run (numba.set_num_threads): chooses how, never what, is computed
+N_FP = 15
 
 
 # --------------------------------------------------------------------------------------
@@ -117,7 +118,9 @@ def _rebuild(S, W, NL, b_first, n_chunks, fp):
     n_s = s_pos.shape[0]
     lo, cell, nx, ny, nz = grid_setup(s_pos, cell_min, max(64, 4 * n_s))
     cs, items = bin_spheres(s_pos, lo, cell, nx, ny, nz)
-    if n_chunks > 1:
+    if n_chunks > 1 and fp[FP_THREADS] > 1.0:
+        # the same lists as the serial build (body by body, in body order), with a count pass
+        # that pays only when the bodies are shared out among threads
         pi, pj, key, seg = build_pairs_par(s_pos, s_rad, s_body, b_first, skin, lo, cell, nx, ny, nz, cs, items,
                                           p_i.shape[0] + p_i.shape[0] // 4 + 64)
     else:
@@ -534,6 +537,7 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
     rmin = float(s_rad.min()) if n_s else 1.0
     fp = np.zeros(N_FP)
     fp[FP_DT] = scene.resolved_timestep_s()
+    fp[FP_THREADS] = threads
     fp[FP_MAXOV] = scene.max_overlap_fraction
     fp[FP_GX:FP_GX + 3] = scene.gravity_m_s2
     fp[FP_DOM_LO:FP_DOM_LO + 3] = scene.domain_lo_m

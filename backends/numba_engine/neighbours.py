@@ -274,8 +274,10 @@ def build_wall_candidates(pos, rad, skin, w_kind, w_p, w_n, w_r, w_len, brute, v
     """Sphere -> wall candidates with gap < skin, CSR ``(m_start (n+1,), m_tri)``.
 
     For each sphere the entries are first the fixed planes and cylinders, encoded ``-(w+1)``,
-    then the mesh triangles (index >= 0).  Planes and cylinders flagged ``brute`` (fast or
-    rotating motions) are not listed: they are checked against every sphere at every step.
+    in wall order, then the mesh triangles (index >= 0) in triangle order.  Planes and
+    cylinders flagged ``brute`` (fast or rotating motions) are not listed: they are checked
+    against every sphere at every step.  One pass collects the (sphere, entry) hits, wall by
+    wall and then triangle by triangle, and a stable counting sort by sphere gives that order.
     """
     n = pos.shape[0]
     nt = tris.shape[0]
@@ -283,65 +285,79 @@ def build_wall_candidates(pos, rad, skin, w_kind, w_p, w_n, w_r, w_len, brute, v
     rmax = 0.0
     for i in range(n):
         rmax = max(rmax, rad[i])
-    cnt = np.zeros(n + 1, np.int64)
-    n_prim = np.zeros(n, np.int64)
-    m_tri = np.empty(0, np.int64)
+    cap = 4 * n + 64
+    hit_s = np.empty(cap, np.int64)
+    hit_e = np.empty(cap, np.int64)
+    m = 0
     blo = np.empty(3)
     bhi = np.empty(3)
-    for p in range(2):
-        if p == 1:
-            for i in range(n):
-                cnt[i + 1] += cnt[i]
-            m_tri = np.empty(cnt[n], np.int64)
-            fill = cnt[:-1].copy()
-        else:
-            fill = np.zeros(1, np.int64)
-        # planes and cylinders
-        for i in range(n):
-            x = pos[i, 0]; y = pos[i, 1]; z = pos[i, 2]
-            lim = rad[i] + skin
-            for w in range(n_w):
-                if brute[w] or w_kind[w] == 2:
-                    continue
-                if w_kind[w] == 0:
-                    d = (x - w_p[w, 0]) * w_n[w, 0] + (y - w_p[w, 1]) * w_n[w, 1] + (z - w_p[w, 2]) * w_n[w, 2]
-                    near = d < lim
-                else:
-                    qx, qy, qz, ok = closest_point_cylinder(x, y, z, w_p[w, 0], w_p[w, 1], w_p[w, 2], w_n[w, 0],
-                                                            w_n[w, 1], w_n[w, 2], w_r[w], w_len[w])
-                    near = ok and (x - qx) ** 2 + (y - qy) ** 2 + (z - qz) ** 2 < lim * lim
-                if near:
-                    if p == 0:
-                        cnt[i + 1] += 1
-                    else:
-                        m_tri[fill[i]] = -(w + 1)
-                        fill[i] += 1
-        # triangles
-        for t in range(nt):
-            a = tris[t, 0]; b = tris[t, 1]; c = tris[t, 2]
-            for k in range(3):
-                blo[k] = min(verts[a, k], verts[b, k], verts[c, k]) - rmax - skin
-                bhi[k] = max(verts[a, k], verts[b, k], verts[c, k]) + rmax + skin
-            x0 = max(int(math.floor((blo[0] - lo[0]) / cell)), 0); x1 = min(int(math.floor((bhi[0] - lo[0]) / cell)), nx - 1)
-            y0 = max(int(math.floor((blo[1] - lo[1]) / cell)), 0); y1 = min(int(math.floor((bhi[1] - lo[1]) / cell)), ny - 1)
-            z0 = max(int(math.floor((blo[2] - lo[2]) / cell)), 0); z1 = min(int(math.floor((bhi[2] - lo[2]) / cell)), nz - 1)
-            for ax in range(x0, x1 + 1):
-                for ay in range(y0, y1 + 1):
-                    for az in range(z0, z1 + 1):
-                        cc = (ax * ny + ay) * nz + az
-                        for q in range(cell_start[cc], cell_start[cc + 1]):
-                            i = items[q]
-                            qx, qy, qz, reg = closest_point_triangle(
-                                pos[i, 0], pos[i, 1], pos[i, 2],
-                                verts[a, 0], verts[a, 1], verts[a, 2],
-                                verts[b, 0], verts[b, 1], verts[b, 2],
-                                verts[c, 0], verts[c, 1], verts[c, 2])
-                            dx = pos[i, 0] - qx; dy = pos[i, 1] - qy; dz = pos[i, 2] - qz
-                            lim = rad[i] + skin
-                            if dx * dx + dy * dy + dz * dz < lim * lim:
-                                if p == 0:
-                                    cnt[i + 1] += 1
-                                else:
-                                    m_tri[fill[i]] = t
-                                    fill[i] += 1
+    # planes and cylinders, sphere by sphere
+    for i in range(n):
+        x = pos[i, 0]; y = pos[i, 1]; z = pos[i, 2]
+        lim = rad[i] + skin
+        for w in range(n_w):
+            if brute[w] or w_kind[w] == 2:
+                continue
+            if w_kind[w] == 0:
+                d = (x - w_p[w, 0]) * w_n[w, 0] + (y - w_p[w, 1]) * w_n[w, 1] + (z - w_p[w, 2]) * w_n[w, 2]
+                near = d < lim
+            else:
+                qx, qy, qz, ok = closest_point_cylinder(x, y, z, w_p[w, 0], w_p[w, 1], w_p[w, 2], w_n[w, 0],
+                                                        w_n[w, 1], w_n[w, 2], w_r[w], w_len[w])
+                near = ok and (x - qx) ** 2 + (y - qy) ** 2 + (z - qz) ** 2 < lim * lim
+            if near:
+                if m == cap:
+                    hit_s, hit_e, cap = _grow_hits(hit_s, hit_e, m)
+                hit_s[m] = i
+                hit_e[m] = -(w + 1)
+                m += 1
+    # triangles, each against the spheres of the cells its box (grown by rmax + skin) covers
+    for t in range(nt):
+        a = tris[t, 0]; b = tris[t, 1]; c = tris[t, 2]
+        for k in range(3):
+            blo[k] = min(verts[a, k], verts[b, k], verts[c, k]) - rmax - skin
+            bhi[k] = max(verts[a, k], verts[b, k], verts[c, k]) + rmax + skin
+        x0 = max(int(math.floor((blo[0] - lo[0]) / cell)), 0); x1 = min(int(math.floor((bhi[0] - lo[0]) / cell)), nx - 1)
+        y0 = max(int(math.floor((blo[1] - lo[1]) / cell)), 0); y1 = min(int(math.floor((bhi[1] - lo[1]) / cell)), ny - 1)
+        z0 = max(int(math.floor((blo[2] - lo[2]) / cell)), 0); z1 = min(int(math.floor((bhi[2] - lo[2]) / cell)), nz - 1)
+        for ax in range(x0, x1 + 1):
+            for ay in range(y0, y1 + 1):
+                for az in range(z0, z1 + 1):
+                    cc = (ax * ny + ay) * nz + az
+                    for q in range(cell_start[cc], cell_start[cc + 1]):
+                        i = items[q]
+                        qx, qy, qz, reg = closest_point_triangle(
+                            pos[i, 0], pos[i, 1], pos[i, 2],
+                            verts[a, 0], verts[a, 1], verts[a, 2],
+                            verts[b, 0], verts[b, 1], verts[b, 2],
+                            verts[c, 0], verts[c, 1], verts[c, 2])
+                        dx = pos[i, 0] - qx; dy = pos[i, 1] - qy; dz = pos[i, 2] - qz
+                        lim = rad[i] + skin
+                        if dx * dx + dy * dy + dz * dz < lim * lim:
+                            if m == cap:
+                                hit_s, hit_e, cap = _grow_hits(hit_s, hit_e, m)
+                            hit_s[m] = i
+                            hit_e[m] = t
+                            m += 1
+    cnt = np.zeros(n + 1, np.int64)
+    for k in range(m):
+        cnt[hit_s[k] + 1] += 1
+    for i in range(n):
+        cnt[i + 1] += cnt[i]
+    m_tri = np.empty(m, np.int64)
+    fill = cnt[:-1].copy()
+    for k in range(m):
+        i = hit_s[k]
+        m_tri[fill[i]] = hit_e[k]
+        fill[i] += 1
     return cnt, m_tri
+
+
+@njit(cache=True)
+def _grow_hits(hit_s, hit_e, m):
+    cap = 2 * hit_s.shape[0]
+    s2 = np.empty(cap, np.int64)
+    e2 = np.empty(cap, np.int64)
+    s2[:m] = hit_s[:m]
+    e2[:m] = hit_e[:m]
+    return s2, e2, cap
