@@ -23,6 +23,7 @@ import pytest
 from doe_straw.campaign import campaign_status, load_campaign, parse_campaign, run_campaign
 from doe_straw.campaign.config import CampaignConfigError
 from doe_straw.campaign.store import SCHEMA_VERSION, Store
+from tests.calibrated import calibrated_approx
 from tests.test_campaign_run import _CLI, _count, _snapshot, cli, kill_when
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -80,8 +81,8 @@ def test_a_misfitting_quadratic_is_refined_to_the_reciprocal_model(tmp_path):
     c = r0["calibrated"]["straw-steel.rolling_friction"]
     assert lo == pytest.approx(max(0.05, c - 0.25 * 0.55), abs=1e-9) and hi == pytest.approx(c + 0.25 * 0.55, abs=1e-9)
     # the closed-form root for the measured mean distance (the fit is exact in 1/mu_r)
-    assert status["parameters"]["straw-steel.rolling_friction"] == pytest.approx(
-        _closed_form_mu_r(MEASURED_S_MM), rel=1e-6)
+    assert status["parameters"]["straw-steel.rolling_friction"] == calibrated_approx(
+        _closed_form_mu_r(MEASURED_S_MM))
     sim = res["verification"]["compare"]["rolling_distance_mm"]["pairs"][0]["simulated"]
     assert abs(sim - MEASURED_S_MM) / MEASURED_S_MM < 0.02
     # runs: 5 design + 5 in the round's box + one deterministic verification run per round

@@ -32,6 +32,7 @@ from doe_straw.campaign import load_campaign, parse_campaign, run_campaign
 from doe_straw.campaign.runner import EXTRA_BACKENDS
 from doe_straw.campaign.store import Store
 from doe_straw.errors import SimulationDiverged
+from tests.calibrated import calibrated_approx, half_digit
 
 ROOT = Path(__file__).resolve().parents[1]
 MOCK_EXAMPLE = ROOT / "examples" / "rice_straw_mock.yaml"
@@ -137,7 +138,7 @@ def test_mock_campaign_end_to_end(tmp_path, capsys):
 
     # references: the mock's closed forms solved for the measured targets
     # drop: h = e^2 H  ->  e_s = sqrt(9.17 / 70) (a quadratic fits e^2 exactly)
-    assert p["straw-steel.restitution"] == pytest.approx(math.sqrt(9.17 / 70.0), rel=1e-6)
+    assert p["straw-steel.restitution"] == calibrated_approx(math.sqrt(9.17 / 70.0))
     # inclined plate: alpha = atan(mu_s); mean measured angle 20.13 deg (quadratic fit of atan)
     assert p["straw-steel.static_friction"] == pytest.approx(math.tan(math.radians(20.13)), rel=2e-3)
     # slope: mu_r = s0 sin b / (s0 cos b + s), s = mean 150.363 mm (quadratic fit of a hyperbola)
@@ -218,7 +219,8 @@ def test_mock_campaign_end_to_end(tmp_path, capsys):
     ci = out["parameters_ci"]
     assert set(ci) == set(p) and out["parameters_ci_level"] == 0.95
     for k, (lo, hi) in ci.items():
-        assert lo <= p[k] * (1 + 1e-9) and p[k] <= hi * (1 + 1e-9), k
+        # the interval is the solver's; the stored value may lie half its last digit from it
+        assert lo - half_digit(p[k]) <= p[k] * (1 + 1e-9) and p[k] <= hi + half_digit(p[k]), k
     assert again["parameters_ci"] == status["parameters_ci"] == ci
     mu2_ci = steps["mu_2"]["result"]["ci"]
     assert {"level", "method", "n_boot", "n_failed", "intervals"} <= set(mu2_ci)
@@ -448,8 +450,8 @@ def test_resume_after_sigkill(tmp_path):
     with Store(db) as st:
         steps = st.get_steps("kill-test")
     assert steps["e_s"]["state"] == steps["e_r"]["state"] == "complete"
-    assert steps["e_s"]["result"]["calibrated"]["straw-steel.restitution"] == pytest.approx(
-        math.sqrt(9.17 / 70), rel=1e-6)
+    assert steps["e_s"]["result"]["calibrated"]["straw-steel.restitution"] == calibrated_approx(
+        math.sqrt(9.17 / 70))
 
 
 # --- failed runs ----------------------------------------------------------------------------------------
@@ -512,10 +514,10 @@ def test_step_continues_when_enough_runs_remain(tmp_path):
     assert res["fit_runs"] == {"rebound_height_mm": 4} and res["min_runs"] == 4
     assert len(res["failed_runs"]) == 1 and res["failed_runs"][0]["values"] == {"straw-steel.restitution": 0.392}
     assert res["warnings"] == ["1 design run(s) failed"]
-    assert res["calibrated"]["straw-steel.restitution"] == pytest.approx(math.sqrt(9.17 / 70), rel=1e-6)
+    assert res["calibrated"]["straw-steel.restitution"] == calibrated_approx(math.sqrt(9.17 / 70))
     assert status["steps"]["after"]["state"] == "complete"
     # the parameter table holds the latest step's value of a key calibrated twice
-    assert status["parameters"]["straw-steel.restitution"] == pytest.approx(math.sqrt(8.0 / 70), rel=1e-6)
+    assert status["parameters"]["straw-steel.restitution"] == calibrated_approx(math.sqrt(8.0 / 70))
     assert status["parameter_steps"]["straw-steel.restitution"] == "after"
 
 

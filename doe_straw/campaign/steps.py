@@ -93,8 +93,22 @@ def step_interval(step: Step, models: dict, space, inversion) -> tuple[dict | No
     return ci, None
 
 
-def _round10(v: float) -> float:
-    return float(f"{float(v):.10g}")
+CALIBRATED_DIGITS = 5
+"""Significant digits of a calibrated value as it is stored, reported and enters later runs.
+
+The inversion's last digits are solver noise: on the quick example's pile step, changing the
+design's angles by at most one unit in the last place (what another CPU's BLAS kernels do to a
+fit) moved the level-set solution over a range of 4e-8 (mu_s) and 1.1e-7 (mu_r) of its value
+in 20 trials (the final SLSQP polish stops at its tolerance, and finite-difference Jacobians
+turn last-bit differences into such changes).  A pile is chaotic in its parameters, so a
+verification run at a value differing in the ninth digit is another pile.  At 5 digits (a
+hundred-thousandth of the value, more than two orders below the confidence intervals of the
+calibrated values) two machines agree unless the exact solution lies within that noise of a
+rounding boundary: a chance of about 1 in 1 000 (mu_s) to 1 in 250 (mu_r) per value there."""
+
+
+def _round_calibrated(v: float) -> float:
+    return float(f"{float(v):.{CALIBRATED_DIGITS}g}")
 
 
 @dataclass
@@ -305,7 +319,7 @@ def analyse_design(step: Step, plan: list[PlannedRun], runs: dict, *, region: li
                      reference=step.reference)
     except DoeStrawError as exc:
         raise StepFailed(f"step {step.name!r}: the inversion failed: {exc}") from None
-    calibrated = {k: _round10(v) for k, v in inv.solution.items()}
+    calibrated = {k: _round_calibrated(v) for k, v in inv.solution.items()}
     for idx, m in models.items():
         half[idx] = mean_half_width(m, calibrated, names)
     ci, ci_warning = step_interval(step, models, space, inv)
@@ -588,7 +602,7 @@ def _run_adaptive(campaign, step: Step, store: Store, executor, owner, info, bas
     if not ad.converged:
         result["warnings"].append(f"the adaptive design stopped before the target was located within the "
                                   f"tolerance ({ad.stop_reason}); the calibrated value is its best estimate")
-    solution = {k: _round10(v) for k, v in ad.solution.items()}
+    solution = {k: _round_calibrated(v) for k, v in ad.solution.items()}
     result["calibrated"] = solution
     result["ci"], ci_warning = step_interval(step, ad.models, space, ad.inversion)
     if ci_warning:
