@@ -9,6 +9,7 @@ over the seeds (``--json`` for a machine-readable copy).
 
     python examples/pile_noise.py --size quick --seeds 10 --workers 2
     python examples/pile_noise.py --size full --seeds 5 --lift-speed 0.05 --workers 2
+    python examples/pile_noise.py --size quick --seeds 10 --param straw-steel.rolling_friction=0.14672
 """
 
 from __future__ import annotations
@@ -87,6 +88,9 @@ def main(argv=None) -> int:
     ap.add_argument("--mu-r", type=float, default=None, help="straw-straw rolling friction")
     ap.add_argument("--lift-speed", type=float, default=None, help="lift speed, m/s (default: the size's)")
     ap.add_argument("--option", action="append", default=[], help="extra test option NAME=VALUE")
+    ap.add_argument("--param", action="append", default=[],
+                    help="another contact parameter PAIR.NAME=VALUE, e.g. straw-steel.rolling_friction=0.14672 "
+                         "(repeatable; default: the rice-straw values)")
     ap.add_argument("--n-views", type=int, default=8)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--threads", type=int, default=1)
@@ -106,7 +110,18 @@ def main(argv=None) -> int:
     mu_s = a.mu_s if a.mu_s is not None else (0.325 if a.size == "quick" else 0.4)
     mu_r = a.mu_r if a.mu_r is not None else (0.05 if a.size == "quick" else 0.07)
     params = {"straw-straw.static_friction": mu_s, "straw-straw.rolling_friction": mu_r}
-    tag = "_".join([a.size, f"mus{mu_s:g}", f"mur{mu_r:g}"] + [f"{k}{v}" for k, v in sorted(opts.items())])
+    extra = {}
+    for kv in a.param:
+        k, sep, v = kv.partition("=")
+        if not sep or "." not in k:
+            ap.error(f"--param {kv!r}: expected PAIR.NAME=VALUE, e.g. straw-steel.restitution=0.36476")
+        try:
+            extra[k] = float(v)
+        except ValueError:
+            ap.error(f"--param {kv!r}: the value {v!r} is not a number")
+    params.update(extra)
+    tag = "_".join([a.size, f"mus{mu_s:g}", f"mur{mu_r:g}"] + [f"{k}{v}" for k, v in sorted(opts.items())]
+                   + [f"{k}{v:g}" for k, v in sorted(extra.items())])
     jobs = [{"seed": s, "threads": a.threads, "params": params, "options": {**opts, "seed": s},
              "path": str(Path(a.out) / tag / f"seed{s}.npz")}
             for s in range(a.first_seed, a.first_seed + a.seeds)]

@@ -1,6 +1,6 @@
 # The rice-straw calibration chain of BRIEF §4 at tiny sizes on the built-in Numba engine:
 # the same steps and designs as rice_straw.yaml, with the bulk tests shrunk (lifting
-# cylinder: 80 x 50 mm tube, 500 three-sphere straws, lifted at 0.1 m/s; side-plate: small boxes and
+# cylinder: 80 x 60 mm tube, 600 three-sphere straws, lifted at 0.1 m/s; side-plate: small boxes and
 # few straws) and the slow single-body tests shortened (tilt 20 deg/s, shorter records).
 # Run time: see the README (measured on a 2-core machine).  The angles of repose of such small heaps are rough: use
 # rice_straw.yaml for values you want to keep.
@@ -102,13 +102,14 @@ steps:
   #    point is the one closest to the design centre.  Verification: 3 seeded repeats.
   - name: mu_2
     test: lifting-cylinder
-    # 500 three-sphere straws in an 80 x 50 mm tube, the angle read from 8 side views (the
-    # default).  At the design centre, 10 seeds: 9 cones with SD 0.63 deg between seeds and one
-    # domed heap (apex ratio 0.698) that the cone check refuses (SD 1.47 deg with it); 400
-    # straws in 80 x 40 mm gave SD 1.27 deg over its 9 cones, and 500 in a 70 x 60 mm tube (a
-    # taller column that collapses further) 3.05 deg over 7 (docs/validation.md 4.6).  At the
-    # high-friction corners more heaps of this size stop domed; those runs are recorded as failed
-    options: {tube_inner_diameter_mm: 80, tube_height_mm: 50, n_straws: 500, n_spheres: 3,
+    # 600 three-sphere straws in an 80 x 60 mm tube, the angle read from 8 side views (the
+    # default).  500 straws in 80 x 50 mm (the example before) stopped domed too often for the
+    # cone check: 1 and then 11 of the 39 design runs refused in two runs of this example whose
+    # straw-steel values differed in the fifth digit, at low friction too.  At 600 in 80 x 60 mm
+    # the 8 piles of those settings that had been refused or stood at the corners were cones
+    # (apex ratio 0.70-0.85), and 10 seeds at the design centre all cones (0.73-0.87) with an SD
+    # of 1.86 deg between seeds, for about 12 % more time per pile (docs/validation.md 4.6).
+    options: {tube_inner_diameter_mm: 80, tube_height_mm: 60, n_straws: 600, n_spheres: 3,
               lift_speed_m_s: 0.1, fill_max_s: 0.4, settle_max_s: 0.4}
     factors:
       # wider and lower than the study's pre-simulated ranges (0.35-0.45, 0.06-0.08): over

@@ -339,3 +339,22 @@ def test_simulate_prints_the_pile_noise(capsys):
     assert math.isfinite(ix["angle_of_repose_se_deg"]) and ix["angle_of_repose_se_deg"] > 0
     assert 0 < ix["angle_of_repose_se_deg"] <= ix["angle_of_repose_sd_deg"]
     assert 15.0 < ix["angle_of_repose_deg"] < 70.0
+
+
+def test_pile_noise_script_refuses_a_malformed_param(capsys):
+    # examples/pile_noise.py --param PAIR.NAME=VALUE: a bad one stops before any pile is run,
+    # naming the argument and what is accepted
+    import importlib.util
+
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "examples" / "pile_noise.py"
+    spec = importlib.util.spec_from_file_location("pile_noise", script)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    for bad, words in (("straw-steel", "expected PAIR.NAME=VALUE"), ("straw-steel.restitution=high", "not a number")):
+        with pytest.raises(SystemExit) as exc:
+            mod.main(["--param", bad])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err
+        assert bad in err and words in err
