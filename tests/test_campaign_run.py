@@ -220,7 +220,7 @@ def test_mock_campaign_end_to_end(tmp_path, capsys):
     assert set(ci) == set(p) and out["parameters_ci_level"] == 0.95
     for k, (lo, hi) in ci.items():
         # the interval is the solver's; the stored value may lie half its last digit from it
-        assert lo - half_digit(p[k]) <= p[k] * (1 + 1e-9) and p[k] <= hi + half_digit(p[k]), k
+        assert lo - half_digit(p[k]) <= p[k] <= hi + half_digit(p[k]), k
     assert again["parameters_ci"] == status["parameters_ci"] == ci
     mu2_ci = steps["mu_2"]["result"]["ci"]
     assert {"level", "method", "n_boot", "n_failed", "intervals"} <= set(mu2_ci)
