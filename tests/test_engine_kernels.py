@@ -136,7 +136,7 @@ def test_world_inverse_inertia_gives_the_angular_velocity_of_the_frame_rotations
         inertia = rng.uniform(1e-10, 1e-8, 3)
         lw = rng.normal(size=3) * 1e-8
         r = K.quat_matrix(*q)
-        iw = K.inverse_inertia_world(*r, *inertia)
+        iw = K.inverse_inertia_world(*r, *(1.0 / inertia))
         w1 = np.array(K.sym_apply(*iw, *lw))
         w2 = np.array(K.omega_world(*q, *inertia, *lw))
         assert np.abs(w1 - w2).max() <= 1e-13 * np.abs(w2).max()

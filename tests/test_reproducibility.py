@@ -178,6 +178,7 @@ def test_run_does_not_depend_on_the_thread_count():
     for threads in (1, 2):
         r = NumbaBackend(threads=threads).run(scene, progress=False)
         assert r.diagnostics.extra["parallel_kernels"]
+        assert r.diagnostics.extra["threading_layer"] in ("omp", "tbb", "workqueue")
         hashes.append(hashlib.sha1(np.ascontiguousarray(r.positions_m[-1]).tobytes()
                                    + np.ascontiguousarray(r.quaternions[-1]).tobytes()).hexdigest())
     assert hashes[0] == hashes[1]

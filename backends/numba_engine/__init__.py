@@ -13,10 +13,18 @@ The first run after an installation (or with an empty numba cache) compiles the 
 minutes; wrap runs in :func:`compile_guard` (:mod:`.compile_cache`) to announce that on
 stderr and to let concurrent processes compile once between them.
 
-Threads: numba's default threading layer (TBB here) is kept.  On a dedicated machine
-``NUMBA_THREADING_LAYER=omp`` is ~30 % faster on two threads (a parallel launch costs ~3 us
-against ~20 us), but OpenMP's barriers collapse when the cores are oversubscribed (other
-processes, several runs side by side): there use ``NumbaBackend(threads=1)``.
+Threads: the package asks numba for its OpenMP threading layer first (``omp``, then ``tbb``,
+then ``workqueue``) with OpenMP's passive wait policy (``OMP_WAIT_POLICY=PASSIVE``: a thread
+that waits at a barrier sleeps instead of spinning), unless ``NUMBA_THREADING_LAYER``,
+``NUMBA_THREADING_LAYER_PRIORITY`` or ``OMP_WAIT_POLICY`` is set in the environment.  A step
+launches two parallel loops (contacts, body update), so the launch cost counts: measured on the
+project's 2-core machine (numba 0.68, an empty ``prange`` launched from compiled code, two
+threads) TBB takes 82 us a launch, OpenMP 2.3 us spinning and 17 us passive, and a quick-size
+pile on two threads took 64 s with TBB, 15.8 s with passive OpenMP and 21.5 s on one thread.
+Spinning OpenMP is faster alone (14.6 s) but collapses when the cores are oversubscribed (two
+such piles side by side: 101 s each, against 25.4 s passive).  The layer and the policy choose
+how the work is scheduled, never what is computed: the results are the same bits.  Set this
+before the process's first parallel launch; :meth:`NumbaBackend.run` reports the layer in use.
 """
 
 from __future__ import annotations
@@ -57,6 +65,19 @@ def _drop_stale_numba_cache() -> None:
 
 
 _drop_stale_numba_cache()
+
+
+def _prefer_openmp() -> None:
+    """Ask numba for its OpenMP threading layer with passive waits (module docstring)."""
+    if "NUMBA_THREADING_LAYER" in os.environ or "NUMBA_THREADING_LAYER_PRIORITY" in os.environ:
+        return
+    import numba
+
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")   # read by libgomp when numba loads it
+    numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
+
+
+_prefer_openmp()
 
 
 

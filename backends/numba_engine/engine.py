@@ -288,6 +288,15 @@ prime_ser = prime_par = prime
 advance_ser = advance_par = advance
 
 
+def _threading_layer() -> str | None:
+    """Numba's threading layer in this process (``omp``, ``tbb``, ``workqueue``), or None before
+    its first parallel launch (a run of fewer than PARALLEL_MIN_SPHERES spheres makes none)."""
+    try:
+        return numba.threading_layer()
+    except ValueError:
+        return None
+
+
 # --------------------------------------------------------------------------------------
 # the backend
 # --------------------------------------------------------------------------------------
@@ -418,7 +427,9 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
     # bodies and spheres
     n_b = len(bodies)
     b_pos = np.zeros((n_b, 3)); b_vel = np.zeros((n_b, 3)); b_q = np.zeros((n_b, 4))
-    b_L = np.zeros((n_b, 3)); b_w = np.zeros((n_b, 3)); b_mass = np.zeros(n_b); b_inertia = np.zeros((n_b, 3))
+    b_L = np.zeros((n_b, 3)); b_w = np.zeros((n_b, 3)); b_mass = np.zeros(n_b)
+    # principal moments (0-2), their inverses (3-5) and the free rotor's half-angle rates (6-8, below)
+    b_inertia = np.zeros((n_b, 9))
     b_iso = np.zeros(n_b, np.int8); b_first = np.zeros(n_b + 1, np.int64)
     s_loc, s_rad, s_mat, s_body = [], [], [], []
     for k, body in enumerate(bodies):
@@ -432,7 +443,7 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
         b_vel[k] = body.velocity_m_s
         b_q[k] = q
         b_mass[k] = t.mass_kg
-        b_inertia[k] = t.inertia_kg_m2
+        b_inertia[k, :3] = t.inertia_kg_m2
         # 0 general body, 1 isotropic inertia, 2 one sphere at the centre of mass
         iso = bool(np.ptp(t.inertia_kg_m2) <= 1e-12 * t.inertia_kg_m2.max())
         b_iso[k] = 2 if (iso and t.n_spheres == 1 and not np.any(t.centres_m)) else int(iso)
@@ -537,6 +548,13 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
     rmin = float(s_rad.min()) if n_s else 1.0
     fp = np.zeros(N_FP)
     fp[FP_DT] = scene.resolved_timestep_s()
+    # constants of the body update, computed once as it would compute them (the same bits):
+    # 1/I for the world inverse inertia, (dt/4)/I_x, (dt/4)/I_y, (dt/2)/I_z for the free rotor
+    b_inertia = st.B[6]
+    b_inertia[:, 3:6] = 1.0 / b_inertia[:, :3]
+    b_inertia[:, 6] = 0.25 * fp[FP_DT] / b_inertia[:, 0]
+    b_inertia[:, 7] = 0.25 * fp[FP_DT] / b_inertia[:, 1]
+    b_inertia[:, 8] = 0.5 * fp[FP_DT] / b_inertia[:, 2]
     fp[FP_THREADS] = threads
     fp[FP_MAXOV] = scene.max_overlap_fraction
     fp[FP_GX:FP_GX + 3] = scene.gravity_m_s2
@@ -831,7 +849,8 @@ class _Run:
             backend="numba", backend_version=self.backend.version(), steps=self.step,
             simulated_time_s=self.step * self.dt, wall_time_s=0.0, timestep_s=self.dt, at_rest=bool(at_rest),
             stage_end_s=stage_end_s, n_bodies=st.n_b, n_spheres=st.n_s,
-            extra={"threads": st.threads, "parallel_kernels": st.par, "neighbour_rebuilds": self.n_rebuilds,
+            extra={"threads": st.threads, "parallel_kernels": st.par, "threading_layer": _threading_layer(),
+                   "neighbour_rebuilds": self.n_rebuilds,
                    "skin_m": float(st.P[2][FP_SKIN]), "rolling_arm": self.backend.rolling_arm,
                    "clamp_normal_force": self.backend.clamp_normal_force, "kernel_version": KERNEL_VERSION,
                    "contact_model": self.backend.contact_model, "phase_seconds": self.phase_seconds(),

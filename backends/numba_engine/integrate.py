@@ -18,11 +18,12 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit, prange
 
 from .. import detmath
 from .forces import triangle_normals
-from .kernels import (free_rotation, inverse_inertia_world, omega_world, quat_matrix, quat_rotate_inv,
+from .kernels import (free_rotation_step, inverse_inertia_world, omega_world, quat_matrix, quat_rotate_inv,
                       spherical_rotation, sym_apply)
 
 # fp indices used here (see engine.FP_*)
@@ -124,7 +125,20 @@ def _bodies_range(lo, hi, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_
     clears them; a kick without uses ``b_f`` as stored.  ``b_r`` / ``buf_r`` hold edem-rvd's
     rolling couples the same way (``fp[FP_COUPLES]``), ``b_wq`` its angular velocities predicted
     without them.  Returns the largest sphere displacement since the last neighbour build (m).
+    ``b_inertia`` rows hold the principal moments, their inverses and the free rotor's
+    half-angle rates (``engine._pack``).
+
+    The work is done in passes over the bodies, each a short loop with no dependence between
+    bodies (reduce; world inverse inertia; each kick; positions and body-frame momenta; each of
+    the five sub-rotations of the free rotor; rotation matrices; predictions; sphere centres), so
+    that the processor overlaps the long dependent chains of neighbouring bodies (a square root
+    and divisions per rolling impulse, five sub-rotations in sequence per free rotation) instead
+    of waiting on one body's.  Every body sees the same operations in the same order as in one
+    loop, so the bits are those of a single pass.
     """
+    nb = hi - lo
+    if nb <= 0:
+        return 0.0
     n_c = buf_f.shape[0]
     alias = n_c == 1
     gkx = h * fp[FP_GX]; gky = h * fp[FP_GX + 1]; gkz = h * fp[FP_GX + 2]
@@ -132,12 +146,13 @@ def _bodies_range(lo, hi, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_
     gdx = hd * fp[FP_GX]; gdy = hd * fp[FP_GX + 1]; gdz = hd * fp[FP_GX + 2]
     predict = fp[FP_PREDICT] != 0.0
     couples = fp[FP_COUPLES] != 0.0
-    dmax = 0.0
-    for b in range(lo, hi):
-        kind = b_iso[b]
-        iso = kind != 0
-        if n_kick > 0:
-            if reduce and not alias:
+    # per body of the range: world inverse inertia (0-5), rotation matrix (6-14), body-frame
+    # angular momentum of the free rotor (15-17)
+    wk = np.empty((nb, 18))
+    free = np.zeros(nb, np.bool_)
+    if n_kick > 0:
+        if reduce and not alias:
+            for b in range(lo, hi):
                 fx = 0.0; fy = 0.0; fz = 0.0; tx = 0.0; ty = 0.0; tz = 0.0; m = 0.0
                 for c in range(n_c):
                     fx += buf_f[c, b, 0]; fy += buf_f[c, b, 1]; fz += buf_f[c, b, 2]
@@ -155,122 +170,171 @@ def _bodies_range(lo, hi, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_
                         rx += buf_r[c, b, 0]; ry += buf_r[c, b, 1]; rz += buf_r[c, b, 2]
                         buf_r[c, b, 0] = 0.0; buf_r[c, b, 1] = 0.0; buf_r[c, b, 2] = 0.0
                     b_r[b, 0] = rx; b_r[b, 1] = ry; b_r[b, 2] = rz
-            else:
-                fx = b_f[b, 0]; fy = b_f[b, 1]; fz = b_f[b, 2]
-                tx = b_t[b, 0]; ty = b_t[b, 1]; tz = b_t[b, 2]
-                m = b_m[b]
-            im = h / b_mass[b]
-            vx = b_vel[b, 0]; vy = b_vel[b, 1]; vz = b_vel[b, 2]
-            lx = b_L[b, 0]; ly = b_L[b, 1]; lz = b_L[b, 2]
-            if not iso:
+        for b in range(lo, hi):
+            if b_iso[b] == 0:
                 r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_matrix(b_q[b, 0], b_q[b, 1], b_q[b, 2], b_q[b, 3])
                 i00, i01, i02, i11, i12, i22 = inverse_inertia_world(r00, r01, r02, r10, r11, r12, r20, r21, r22,
-                                                                     b_inertia[b, 0], b_inertia[b, 1], b_inertia[b, 2])
-            for _ in range(n_kick):
-                vx += im * fx + gkx
-                vy += im * fy + gky
-                vz += im * fz + gkz
+                                                                     b_inertia[b, 3], b_inertia[b, 4], b_inertia[b, 5])
+                j = b - lo
+                wk[j, 0] = i00; wk[j, 1] = i01; wk[j, 2] = i02; wk[j, 3] = i11; wk[j, 4] = i12; wk[j, 5] = i22
+        for kk in range(n_kick):
+            for b in range(lo, hi):
+                iso = b_iso[b] != 0
+                tx = b_t[b, 0]; ty = b_t[b, 1]; tz = b_t[b, 2]
+                im = h / b_mass[b]
+                vx = b_vel[b, 0] + (im * b_f[b, 0] + gkx)
+                vy = b_vel[b, 1] + (im * b_f[b, 1] + gky)
+                vz = b_vel[b, 2] + (im * b_f[b, 2] + gkz)
+                lx = b_L[b, 0]; ly = b_L[b, 1]; lz = b_L[b, 2]
                 if iso:
                     lx, ly, lz, wx, wy, wz = rolling_impulse(b_inertia[b, 0], lx + h * tx, ly + h * ty,
-                                                             lz + h * tz, m, h)
+                                                             lz + h * tz, b_m[b], h)
                 else:
-                    lx, ly, lz, wx, wy, wz = rolling_impulse_w(i00, i01, i02, i11, i12, i22, lx + h * tx,
-                                                               ly + h * ty, lz + h * tz, m, h)
+                    j = b - lo
+                    lx, ly, lz, wx, wy, wz = rolling_impulse_w(wk[j, 0], wk[j, 1], wk[j, 2], wk[j, 3], wk[j, 4],
+                                                               wk[j, 5], lx + h * tx, ly + h * ty, lz + h * tz,
+                                                               b_m[b], h)
                 if couples:
                     lx, ly, lz, wx, wy, wz = couple_impulse(b_q[b, 0], b_q[b, 1], b_q[b, 2], b_q[b, 3],
                                                             b_inertia[b, 0], b_inertia[b, 1], b_inertia[b, 2],
                                                             lx, ly, lz, wx, wy, wz, b_r[b, 0], b_r[b, 1],
                                                             b_r[b, 2], h, iso)
-            b_vel[b, 0] = vx; b_vel[b, 1] = vy; b_vel[b, 2] = vz
-            b_L[b, 0] = lx; b_L[b, 1] = ly; b_L[b, 2] = lz
-            b_w[b, 0] = wx; b_w[b, 1] = wy; b_w[b, 2] = wz
-            if not math.isfinite(vx + vy + vz + lx + ly + lz):
-                err[0] = 1
-        if do_drift:
-            px = b_pos[b, 0] + dt * b_vel[b, 0]
-            py = b_pos[b, 1] + dt * b_vel[b, 1]
-            pz = b_pos[b, 2] + dt * b_vel[b, 2]
-            b_pos[b, 0] = px; b_pos[b, 1] = py; b_pos[b, 2] = pz
-            qw = b_q[b, 0]; qx = b_q[b, 1]; qy = b_q[b, 2]; qz = b_q[b, 3]
-            ix = b_inertia[b, 0]; iy = b_inertia[b, 1]; iz = b_inertia[b, 2]
-            lx = b_L[b, 0]; ly = b_L[b, 1]; lz = b_L[b, 2]
-            if iso:
-                wx = b_w[b, 0]; wy = b_w[b, 1]; wz = b_w[b, 2]
-                if wx != 0.0 or wy != 0.0 or wz != 0.0:
-                    qw, qx, qy, qz = spherical_rotation(qw, qx, qy, qz, wx, wy, wz, dt)
-            else:
-                if lx != 0.0 or ly != 0.0 or lz != 0.0:
-                    qw, qx, qy, qz = free_rotation(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz, dt)
-            if kind != 2:
-                # one rotation matrix for the sphere centres, the angular velocity and its prediction
-                r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_matrix(qw, qx, qy, qz)
-            if not iso:
-                i00, i01, i02, i11, i12, i22 = inverse_inertia_world(r00, r01, r02, r10, r11, r12, r20, r21, r22,
-                                                                     ix, iy, iz)
-                wx, wy, wz = sym_apply(i00, i01, i02, i11, i12, i22, lx, ly, lz)
+                b_vel[b, 0] = vx; b_vel[b, 1] = vy; b_vel[b, 2] = vz
+                b_L[b, 0] = lx; b_L[b, 1] = ly; b_L[b, 2] = lz
                 b_w[b, 0] = wx; b_w[b, 1] = wy; b_w[b, 2] = wz
+                if kk == n_kick - 1 and not math.isfinite(vx + vy + vz + lx + ly + lz):
+                    err[0] = 1
+    if not do_drift:
+        return 0.0
+    # positions; isotropic rotations; the free rotor's body-frame momentum
+    for b in range(lo, hi):
+        b_pos[b, 0] = b_pos[b, 0] + dt * b_vel[b, 0]
+        b_pos[b, 1] = b_pos[b, 1] + dt * b_vel[b, 1]
+        b_pos[b, 2] = b_pos[b, 2] + dt * b_vel[b, 2]
+        qw = b_q[b, 0]; qx = b_q[b, 1]; qy = b_q[b, 2]; qz = b_q[b, 3]
+        if b_iso[b] != 0:
+            wx = b_w[b, 0]; wy = b_w[b, 1]; wz = b_w[b, 2]
+            if wx != 0.0 or wy != 0.0 or wz != 0.0:
+                qw, qx, qy, qz = spherical_rotation(qw, qx, qy, qz, wx, wy, wz, dt)
+                b_q[b, 0] = qw; b_q[b, 1] = qx; b_q[b, 2] = qy; b_q[b, 3] = qz
+        else:
+            lx = b_L[b, 0]; ly = b_L[b, 1]; lz = b_L[b, 2]
+            if lx != 0.0 or ly != 0.0 or lz != 0.0:
+                j = b - lo
+                free[j] = True
+                bx, by, bz = quat_rotate_inv(qw, qx, qy, qz, lx, ly, lz)
+                wk[j, 15] = bx; wk[j, 16] = by; wk[j, 17] = bz
+    # the free rotor (kernels.free_rotation), one sub-rotation a pass: x(dt/2) y(dt/2) z(dt) y(dt/2) x(dt/2)
+    for k in range(5):
+        axis = 0 if (k == 0 or k == 4) else (1 if (k == 1 or k == 3) else 2)
+        for b in range(lo, hi):
+            j = b - lo
+            if free[j]:
+                qw = b_q[b, 0]; qx = b_q[b, 1]; qy = b_q[b, 2]; qz = b_q[b, 3]
+                bx = wk[j, 15]; by = wk[j, 16]; bz = wk[j, 17]
+                bx, by, bz, qw, qx, qy, qz = free_rotation_step(axis, qw, qx, qy, qz, b_inertia[b, 6],
+                                                                b_inertia[b, 7], b_inertia[b, 8], bx, by, bz)
+                wk[j, 15] = bx; wk[j, 16] = by; wk[j, 17] = bz
+                b_q[b, 0] = qw; b_q[b, 1] = qx; b_q[b, 2] = qy; b_q[b, 3] = qz
+    # normalised orientations, rotation matrices, angular velocities of anisotropic bodies
+    for b in range(lo, hi):
+        j = b - lo
+        kind = b_iso[b]
+        qw = b_q[b, 0]; qx = b_q[b, 1]; qy = b_q[b, 2]; qz = b_q[b, 3]
+        if free[j]:
+            f = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+            qw = qw * f; qx = qx * f; qy = qy * f; qz = qz * f
             b_q[b, 0] = qw; b_q[b, 1] = qx; b_q[b, 2] = qy; b_q[b, 3] = qz
-            if predict:
-                # velocities predicted at the end of the step (second-order accurate damping and
-                # friction): v(t+dt) ~ v(t+dt/2) + dt/2 a(t).  The rolling-friction limiter is part
-                # of the prediction: a body held at rest by it is predicted at rest, not turning.
-                im = hd / b_mass[b]
-                b_vp[b, 0] = b_vel[b, 0] + im * b_f[b, 0] + gdx
-                b_vp[b, 1] = b_vel[b, 1] + im * b_f[b, 1] + gdy
-                b_vp[b, 2] = b_vel[b, 2] + im * b_f[b, 2] + gdz
-                tx = b_t[b, 0]; ty = b_t[b, 1]; tz = b_t[b, 2]
-                if tx != 0.0 or ty != 0.0 or tz != 0.0:
-                    if iso:
-                        plx, ply, plz, wx, wy, wz = rolling_impulse(ix, lx + hd * tx, ly + hd * ty,
-                                                                    lz + hd * tz, b_m[b], hd)
-                    else:
-                        plx, ply, plz, wx, wy, wz = rolling_impulse_w(i00, i01, i02, i11, i12, i22, lx + hd * tx,
-                                                                      ly + hd * ty, lz + hd * tz, b_m[b], hd)
+        if kind != 2:
+            # one rotation matrix for the sphere centres, the angular velocity and its prediction
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_matrix(qw, qx, qy, qz)
+            wk[j, 6] = r00; wk[j, 7] = r01; wk[j, 8] = r02
+            wk[j, 9] = r10; wk[j, 10] = r11; wk[j, 11] = r12
+            wk[j, 12] = r20; wk[j, 13] = r21; wk[j, 14] = r22
+            if kind == 0:
+                i00, i01, i02, i11, i12, i22 = inverse_inertia_world(r00, r01, r02, r10, r11, r12, r20, r21, r22,
+                                                                     b_inertia[b, 3], b_inertia[b, 4],
+                                                                     b_inertia[b, 5])
+                wk[j, 0] = i00; wk[j, 1] = i01; wk[j, 2] = i02; wk[j, 3] = i11; wk[j, 4] = i12; wk[j, 5] = i22
+                wx, wy, wz = sym_apply(i00, i01, i02, i11, i12, i22, b_L[b, 0], b_L[b, 1], b_L[b, 2])
+                b_w[b, 0] = wx; b_w[b, 1] = wy; b_w[b, 2] = wz
+    # velocities the contacts will see
+    for b in range(lo, hi):
+        j = b - lo
+        iso = b_iso[b] != 0
+        wx = b_w[b, 0]; wy = b_w[b, 1]; wz = b_w[b, 2]
+        if predict:
+            # velocities predicted at the end of the step (second-order accurate damping and
+            # friction): v(t+dt) ~ v(t+dt/2) + dt/2 a(t).  The rolling-friction limiter is part
+            # of the prediction: a body held at rest by it is predicted at rest, not turning.
+            im = hd / b_mass[b]
+            b_vp[b, 0] = b_vel[b, 0] + im * b_f[b, 0] + gdx
+            b_vp[b, 1] = b_vel[b, 1] + im * b_f[b, 1] + gdy
+            b_vp[b, 2] = b_vel[b, 2] + im * b_f[b, 2] + gdz
+            lx = b_L[b, 0]; ly = b_L[b, 1]; lz = b_L[b, 2]
+            tx = b_t[b, 0]; ty = b_t[b, 1]; tz = b_t[b, 2]
+            if tx != 0.0 or ty != 0.0 or tz != 0.0:
+                if iso:
+                    plx, ply, plz, wx, wy, wz = rolling_impulse(b_inertia[b, 0], lx + hd * tx, ly + hd * ty,
+                                                                lz + hd * tz, b_m[b], hd)
                 else:
-                    plx = lx; ply = ly; plz = lz
-                if couples:
-                    # edem-rvd: the couples' direction from the prediction without them (so that a
-                    # sustained torque on a body at rest meets its counter-couple), the contacts'
-                    # velocities from the prediction with them, limited (as the kick applies them)
-                    b_wq[b, 0] = wx; b_wq[b, 1] = wy; b_wq[b, 2] = wz
-                    _, _, _, wx, wy, wz = couple_impulse(qw, qx, qy, qz, ix, iy, iz, plx, ply, plz, wx, wy, wz,
-                                                         b_r[b, 0], b_r[b, 1], b_r[b, 2], hd, iso)
+                    plx, ply, plz, wx, wy, wz = rolling_impulse_w(wk[j, 0], wk[j, 1], wk[j, 2], wk[j, 3], wk[j, 4],
+                                                                  wk[j, 5], lx + hd * tx, ly + hd * ty,
+                                                                  lz + hd * tz, b_m[b], hd)
             else:
-                # the mid-step velocities of velocity Verlet, as LAMMPS and LIGGGHTS compute
-                # their contact forces (the LIGGGHTS presets)
-                b_vp[b, 0] = b_vel[b, 0]; b_vp[b, 1] = b_vel[b, 1]; b_vp[b, 2] = b_vel[b, 2]
-            b_wp[b, 0] = wx; b_wp[b, 1] = wy; b_wp[b, 2] = wz
-            if alias:
-                b_f[b, 0] = 0.0; b_f[b, 1] = 0.0; b_f[b, 2] = 0.0
-                b_t[b, 0] = 0.0; b_t[b, 1] = 0.0; b_t[b, 2] = 0.0
-                b_m[b] = 0.0
-                if couples:
-                    b_r[b, 0] = 0.0; b_r[b, 1] = 0.0; b_r[b, 2] = 0.0
-            s0 = b_first[b]
-            if kind == 2:  # one sphere at the centre of mass
-                dx = px - s_ref[s0, 0]; dy = py - s_ref[s0, 1]; dz = pz - s_ref[s0, 2]
-                s_pos[s0, 0] = px; s_pos[s0, 1] = py; s_pos[s0, 2] = pz
+                plx = lx; ply = ly; plz = lz
+            if couples:
+                # edem-rvd: the couples' direction from the prediction without them (so that a
+                # sustained torque on a body at rest meets its counter-couple), the contacts'
+                # velocities from the prediction with them, limited (as the kick applies them)
+                b_wq[b, 0] = wx; b_wq[b, 1] = wy; b_wq[b, 2] = wz
+                _, _, _, wx, wy, wz = couple_impulse(b_q[b, 0], b_q[b, 1], b_q[b, 2], b_q[b, 3], b_inertia[b, 0],
+                                                     b_inertia[b, 1], b_inertia[b, 2], plx, ply, plz, wx, wy, wz,
+                                                     b_r[b, 0], b_r[b, 1], b_r[b, 2], hd, iso)
+        else:
+            # the mid-step velocities of velocity Verlet, as LAMMPS and LIGGGHTS compute
+            # their contact forces (the LIGGGHTS presets)
+            b_vp[b, 0] = b_vel[b, 0]; b_vp[b, 1] = b_vel[b, 1]; b_vp[b, 2] = b_vel[b, 2]
+        b_wp[b, 0] = wx; b_wp[b, 1] = wy; b_wp[b, 2] = wz
+        if alias:
+            b_f[b, 0] = 0.0; b_f[b, 1] = 0.0; b_f[b, 2] = 0.0
+            b_t[b, 0] = 0.0; b_t[b, 1] = 0.0; b_t[b, 2] = 0.0
+            b_m[b] = 0.0
+            if couples:
+                b_r[b, 0] = 0.0; b_r[b, 1] = 0.0; b_r[b, 2] = 0.0
+    # sphere centres, the largest displacement since the last neighbour build, checks
+    dmax = 0.0
+    for b in range(lo, hi):
+        j = b - lo
+        px = b_pos[b, 0]; py = b_pos[b, 1]; pz = b_pos[b, 2]
+        s0 = b_first[b]
+        if b_iso[b] == 2:  # one sphere at the centre of mass
+            dx = px - s_ref[s0, 0]; dy = py - s_ref[s0, 1]; dz = pz - s_ref[s0, 2]
+            s_pos[s0, 0] = px; s_pos[s0, 1] = py; s_pos[s0, 2] = pz
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 > dmax:
+                dmax = d2
+        else:
+            r00 = wk[j, 6]; r01 = wk[j, 7]; r02 = wk[j, 8]
+            r10 = wk[j, 9]; r11 = wk[j, 10]; r12 = wk[j, 11]
+            r20 = wk[j, 12]; r21 = wk[j, 13]; r22 = wk[j, 14]
+            for s in range(s0, b_first[b + 1]):
+                ux = s_loc[s, 0]; uy = s_loc[s, 1]; uz = s_loc[s, 2]
+                x = px + (r00 * ux + r01 * uy + r02 * uz)
+                y = py + (r10 * ux + r11 * uy + r12 * uz)
+                z = pz + (r20 * ux + r21 * uy + r22 * uz)
+                s_pos[s, 0] = x; s_pos[s, 1] = y; s_pos[s, 2] = z
+                dx = x - s_ref[s, 0]; dy = y - s_ref[s, 1]; dz = z - s_ref[s, 2]
                 d2 = dx * dx + dy * dy + dz * dz
                 if d2 > dmax:
                     dmax = d2
-            else:
-                for s in range(s0, b_first[b + 1]):
-                    ux = s_loc[s, 0]; uy = s_loc[s, 1]; uz = s_loc[s, 2]
-                    x = px + (r00 * ux + r01 * uy + r02 * uz)
-                    y = py + (r10 * ux + r11 * uy + r12 * uz)
-                    z = pz + (r20 * ux + r21 * uy + r22 * uz)
-                    s_pos[s, 0] = x; s_pos[s, 1] = y; s_pos[s, 2] = z
-                    dx = x - s_ref[s, 0]; dy = y - s_ref[s, 1]; dz = z - s_ref[s, 2]
-                    d2 = dx * dx + dy * dy + dz * dz
-                    if d2 > dmax:
-                        dmax = d2
-            if not math.isfinite(px + py + pz):
-                err[0] = 1
-            elif (px < fp[FP_DOM_LO] or py < fp[FP_DOM_LO + 1] or pz < fp[FP_DOM_LO + 2]
-                  or px > fp[FP_DOM_HI] or py > fp[FP_DOM_HI + 1] or pz > fp[FP_DOM_HI + 2]):
-                if err[0] == 0:
-                    err[0] = 2
-                    err[2] = b
+        if not math.isfinite(px + py + pz):
+            err[0] = 1
+        elif (px < fp[FP_DOM_LO] or py < fp[FP_DOM_LO + 1] or pz < fp[FP_DOM_LO + 2]
+              or px > fp[FP_DOM_HI] or py > fp[FP_DOM_HI + 1] or pz > fp[FP_DOM_HI + 2]):
+            if err[0] == 0:
+                err[0] = 2
+                err[2] = b
     return math.sqrt(dmax)
 
 

@@ -291,33 +291,50 @@ def half_turn(x):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def free_rotation_step(axis, qw, qx, qy, qz, fx, fy, fz, bx, by, bz):
+    """One sub-rotation of :func:`free_rotation` about body axis ``axis`` (0, 1, 2 = x, y, z) at
+    the body-frame angular momentum ``b``; ``f`` holds the half-angle rates of the three axes'
+    sub-rotations, ``(dt/4) / I_x``, ``(dt/4) / I_y`` and ``(dt/2) / I_z`` (x and y turn for
+    ``dt/2``, z for ``dt``).  Returns the turned ``(b, q)``.
+
+    A rotation by ``phi`` about axis ``e_k`` turns the body-frame momentum by ``-phi`` and
+    multiplies the orientation by the axis quaternion ``(cos phi/2, sin phi/2 e_k)``, written
+    out with the axis's zero components left out.
+    """
+    if axis == 0:
+        ch, sh, c, s = half_turn(fx * bx)
+        by, bz = c * by + s * bz, c * bz - s * by
+        qw, qx, qy, qz = qw * ch - qx * sh, qw * sh + qx * ch, qy * ch + qz * sh, qz * ch - qy * sh
+    elif axis == 1:
+        ch, sh, c, s = half_turn(fy * by)
+        bz, bx = c * bz + s * bx, c * bx - s * bz
+        qw, qx, qy, qz = qw * ch - qy * sh, qx * ch - qz * sh, qw * sh + qy * ch, qx * sh + qz * ch
+    else:
+        ch, sh, c, s = half_turn(fz * bz)
+        bx, by = c * bx + s * by, c * by - s * bx
+        qw, qx, qy, qz = qw * ch - qz * sh, qx * ch + qy * sh, qy * ch - qx * sh, qw * sh + qz * ch
+    return bx, by, bz, qw, qx, qy, qz
+
+
+FREE_ROTOR_AXES = (0, 1, 2, 1, 0)
+"""The body axes of :func:`free_rotation`'s sub-rotations, in order."""
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def free_rotation(qw, qx, qy, qz, ix, iy, iz, lx, ly, lz, dt):
     """Advance the orientation of a free rigid body by ``dt`` at fixed world angular momentum.
 
     Symplectic splitting of the free rotor (Dullweber, Leimkuhler & McLachlan 1997):
-    exact rotations about the body axes x(dt/2) y(dt/2) z(dt) y(dt/2) x(dt/2).  The world
-    angular momentum is conserved exactly; energy has bounded O(dt^2) error, no drift.
-    Each sub-rotation by ``phi`` turns the body-frame momentum by ``-phi`` and multiplies the
-    orientation by the axis quaternion ``(cos phi/2, sin phi/2 e_k)``, written out with the
-    axis's zero components left out.
+    exact rotations about the body axes x(dt/2) y(dt/2) z(dt) y(dt/2) x(dt/2)
+    (:func:`free_rotation_step`).  The world angular momentum is conserved exactly; energy has
+    bounded O(dt^2) error, no drift.
     """
+    fx = 0.25 * dt / ix
+    fy = 0.25 * dt / iy
+    fz = 0.5 * dt / iz
     bx, by, bz = quat_rotate_inv(qw, qx, qy, qz, lx, ly, lz)
-    hx = 0.25 * dt / ix   # half the half-angle rate factor of the x and y sub-rotations
-    hy = 0.25 * dt / iy
-    hz = 0.5 * dt / iz
-    for k in range(5):
-        if k == 0 or k == 4:
-            ch, sh, c, s = half_turn(hx * bx)
-            by, bz = c * by + s * bz, c * bz - s * by
-            qw, qx, qy, qz = qw * ch - qx * sh, qw * sh + qx * ch, qy * ch + qz * sh, qz * ch - qy * sh
-        elif k == 1 or k == 3:
-            ch, sh, c, s = half_turn(hy * by)
-            bz, bx = c * bz + s * bx, c * bx - s * bz
-            qw, qx, qy, qz = qw * ch - qy * sh, qx * ch - qz * sh, qw * sh + qy * ch, qx * sh + qz * ch
-        else:
-            ch, sh, c, s = half_turn(hz * bz)
-            bx, by = c * bx + s * by, c * by - s * bx
-            qw, qx, qy, qz = qw * ch - qz * sh, qx * ch + qy * sh, qy * ch - qx * sh, qw * sh + qz * ch
+    for axis in FREE_ROTOR_AXES:
+        bx, by, bz, qw, qx, qy, qz = free_rotation_step(axis, qw, qx, qy, qz, fx, fy, fz, bx, by, bz)
     f = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     return qw * f, qx * f, qy * f, qz * f
 
@@ -334,10 +351,10 @@ def quat_matrix(qw, qx, qy, qz):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def inverse_inertia_world(r00, r01, r02, r10, r11, r12, r20, r21, r22, ix, iy, iz):
-    """World inverse inertia tensor ``R diag(1/I) R^T`` (its six independent entries
-    ``00 01 02 11 12 22``), so that ``omega = I_w^-1 L`` is one symmetric product."""
-    ax = 1.0 / ix; ay = 1.0 / iy; az = 1.0 / iz
+def inverse_inertia_world(r00, r01, r02, r10, r11, r12, r20, r21, r22, ax, ay, az):
+    """World inverse inertia tensor ``R diag(a) R^T`` (its six independent entries
+    ``00 01 02 11 12 22``) from the inverse principal moments ``a = (1/I_x, 1/I_y, 1/I_z)``, so
+    that ``omega = I_w^-1 L`` is one symmetric product."""
     c00 = r00 * ax; c01 = r01 * ay; c02 = r02 * az
     c10 = r10 * ax; c11 = r11 * ay; c12 = r12 * az
     c20 = r20 * ax; c21 = r21 * ay; c22 = r22 * az
