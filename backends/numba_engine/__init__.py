@@ -17,12 +17,12 @@ Threads: the package asks numba for its OpenMP threading layer first (``omp``, t
 then ``workqueue``) with OpenMP's passive wait policy (``OMP_WAIT_POLICY=PASSIVE``: a thread
 that waits at a barrier sleeps instead of spinning), unless ``NUMBA_THREADING_LAYER``,
 ``NUMBA_THREADING_LAYER_PRIORITY`` or ``OMP_WAIT_POLICY`` is set in the environment.  A step
-launches two parallel loops (contacts, body update), so the launch cost counts: measured on the
-project's 2-core machine (numba 0.68, an empty ``prange`` launched from compiled code, two
-threads) TBB takes 82 us a launch, OpenMP 2.3 us spinning and 17 us passive, and a quick-size
-pile on two threads took 64 s with TBB, 15.8 s with passive OpenMP and 21.5 s on one thread.
-Spinning OpenMP is faster alone (14.6 s) but collapses when the cores are oversubscribed (two
-such piles side by side: 101 s each, against 25.4 s passive).  The layer and the policy choose
+launches two parallel loops (contacts, body update), and how they reach the threads decides
+whether two threads pay: on the project's 2-core machine (numba 0.68.1, Debian's TBB) a
+quick-size pile on two threads took 64-66 s under TBB, 15.8 s under passive OpenMP and 21.5 s on
+one thread (``bench/threading_layers.py`` times the launches themselves).  Spinning OpenMP is
+faster alone (14.6 s) but collapses when the cores are oversubscribed (two such piles side by
+side: 101 s each, against 25.4 s passive).  The layer and the policy choose
 how the work is scheduled, never what is computed: the results are the same bits.  Set this
 before the process's first parallel launch; :meth:`NumbaBackend.run` reports the layer in use.
 """
