@@ -6,12 +6,10 @@
 #   doe-straw status examples/rice_straw.yaml
 #
 # Sized for a 2-core laptop: two worker processes of one Numba thread each; the expensive
-# bulk tests are reduced through their options (lifting cylinder: 500 straws instead of the
-# ~1000 that fill the 100 x 65 mm tube, lifted at 0.05 m/s instead of the study's 0.001 m/s;
-# side-plate boxes of about 3 straw lengths, fewer spheres per long straw).  Measured on a
-# shared 2-core machine (load about 4): about 33 min in all, of which the single-body steps
-# 1 min, the lifting-cylinder CCD 24 min and the side plate 8 min (README).  Kill it at any
-# moment and run the same command again: it resumes.
+# bulk tests are reduced through their options (lifting cylinder: the test's 1 000 straws in
+# the study's 100 x 65 mm tube, lifted at 0.05 m/s instead of the study's 0.001 m/s; side-plate
+# boxes of about 3 straw lengths, fewer spheres per long straw).  Run time: README ("Set up and
+# run").  Kill it at any moment and run the same command again: it resumes.
 #
 # Faster lifting is cheaper but can change the angle of repose (BRIEF §3.5): check it by
 # running the verification of step mu_2 at another lift_speed_m_s.
@@ -113,7 +111,10 @@ steps:
     test: lifting-cylinder
     # 2.5 mm profile bins: at the default (one sphere diameter) the flanks of these heaps
     # (about 28 mm high) held 2-3 profile points and runs failed the fit (measured)
-    options: {n_straws: 500, lift_speed_m_s: 0.05, fill_max_s: 1.0, settle_max_s: 1.0, profile_bin_mm: 2.5}
+    # 1 000 straws (the test's default, the tube filled to about 48 mm): with 500 (a 36 mm bed)
+    # 29 of the first 34 design piles were refused by the cone check (flat tops, apex ratio
+    # 0.53-0.68; measured 2026-12-24)
+    options: {n_straws: 1000, lift_speed_m_s: 0.05, fill_max_s: 1.0, settle_max_s: 1.0, profile_bin_mm: 2.5}
     factors:
       # wider and lower than the study's pre-simulated ranges (0.35-0.45, 0.06-0.08): the
       # built-in engine's heaps are steeper than LIGGGHTS' (README, "Agreement"), and over

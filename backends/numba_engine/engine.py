@@ -308,8 +308,10 @@ class NumbaBackend:
     Parameters
     ----------
     threads : int, optional
-        Numba threads (``numba.set_num_threads``); default all.  One thread runs the serial
-        kernels (no threading overhead); so do scenes of fewer than 600 spheres.
+        Numba threads (``numba.set_num_threads``); default all.  Scenes of fewer than
+        ``PARALLEL_MIN_SPHERES`` (600) spheres run the serial kernels; larger ones run their
+        ``PARALLEL_CHUNKS`` work chunks on these threads (one thread runs them in turn), the
+        same bits for any count.  The threading layer: :mod:`backends.numba_engine`.
     rolling_arm : {"com_distance", "perpendicular", "reduced_radius"}, optional
         Lever arm of the rolling torque; default: the preset's.  ``"com_distance"``: distance
         from the contact point to the body's centre of mass (EDEM, BRIEF §2);
