@@ -552,7 +552,6 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
     fp[FP_DT] = scene.resolved_timestep_s()
     # constants of the body update, computed once as it would compute them (the same bits):
     # 1/I for the world inverse inertia, (dt/4)/I_x, (dt/4)/I_y, (dt/2)/I_z for the free rotor
-    b_inertia = st.B[6]
     b_inertia[:, 3:6] = 1.0 / b_inertia[:, :3]
     b_inertia[:, 6] = 0.25 * fp[FP_DT] / b_inertia[:, 0]
     b_inertia[:, 7] = 0.25 * fp[FP_DT] / b_inertia[:, 1]

@@ -23,8 +23,8 @@ from numba import njit, prange
 
 from .. import detmath
 from .forces import triangle_normals
-from .kernels import (free_rotation_step, inverse_inertia_world, omega_world, quat_matrix, quat_rotate_inv,
-                      spherical_rotation, sym_apply)
+from .kernels import (FREE_ROTOR_AXES, free_rotation_step, inverse_inertia_world, omega_world, quat_matrix,
+                      quat_rotate_inv, spherical_rotation, sym_apply)
 
 # fp indices used here (see engine.FP_*)
 FP_DT = 0
@@ -225,8 +225,7 @@ def _bodies_range(lo, hi, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_
                 bx, by, bz = quat_rotate_inv(qw, qx, qy, qz, lx, ly, lz)
                 wk[j, 15] = bx; wk[j, 16] = by; wk[j, 17] = bz
     # the free rotor (kernels.free_rotation), one sub-rotation a pass: x(dt/2) y(dt/2) z(dt) y(dt/2) x(dt/2)
-    for k in range(5):
-        axis = 0 if (k == 0 or k == 4) else (1 if (k == 1 or k == 3) else 2)
+    for axis in FREE_ROTOR_AXES:
         for b in range(lo, hi):
             j = b - lo
             if free[j]:
