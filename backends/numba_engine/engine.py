@@ -119,16 +119,16 @@ def _rebuild(S, W, NL, b_first, n_chunks, fp):
     lo, cell, nx, ny, nz = grid_setup(s_pos, cell_min, max(64, 4 * n_s))
     cs, items = bin_spheres(s_pos, lo, cell, nx, ny, nz)
     if n_chunks > 1 and fp[FP_THREADS] > 1.0:
-        # the same lists as the serial build (body by body, in body order), with a count pass
-        # that pays only when the bodies are shared out among threads
+        # the same lists as the serial build (body by body, in body order), the bodies shared
+        # out among the threads in ranges
         pi, pj, key, seg = build_pairs_par(s_pos, s_rad, s_body, b_first, skin, lo, cell, nx, ny, nz, cs, items,
-                                          p_i.shape[0] + p_i.shape[0] // 4 + 64)
+                                          p_i.shape[0] + p_i.shape[0] // 4 + 64, n_chunks)
     else:
         pi, pj, key, seg = build_pairs_ser(s_pos, s_rad, s_body, b_first, skin, lo, cell, nx, ny, nz, cs, items,
                                           p_i.shape[0] + p_i.shape[0] // 4 + 64)
     h = transfer_history(p_key, p_i, p_j, p_h, key, pi, pj)
     pch = chunk_bounds(segment_work(seg, pi, pj, s_pos, s_rad), n_chunks) if n_chunks > 1 else chunk_bounds(seg, 1)
-    ms, mt = build_wall_candidates(s_pos, s_rad, skin, w_kind, w_p, w_n, w_r, w_len, brute, verts, tris,
+    ms, mt = build_wall_candidates(s_pos, s_rad, skin, w_kind, w_p, w_n, w_r, w_len, brute, verts, tris, W[21],
                                    lo, cell, nx, ny, nz, cs, items)
     s_ref[:, :] = s_pos
     verts_ref[:, :] = verts
@@ -152,7 +152,7 @@ def _forces(B, S, W, MV, C, BUF, NL, P, TM):
     (w_kind, w_mat, w_p0, w_n0, w_p, w_n, w_r, w_len, w_vfirst, verts0, verts, verts_ref, tris, tri_wall,
      moving, w_active, w_rot, w_tr, w_r0, w_t0, tmp, tri_n, tri_plane, brute, tr_ref) = W
     mv_kind, mv_vel, mv_apt, mv_axis, mv_omega, mv_rate, mv_t, mv_list = MV
-    sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount = C
+    sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist = C
     buf_f, buf_t, buf_m, buf_w, wall_f, buf_r = BUF
     p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk, p_touch, p_flag = NL
     pair_tab, ip, fp, err = P
@@ -162,14 +162,14 @@ def _forces(B, S, W, MV, C, BUF, NL, P, TM):
                            b_pos, b_vp, b_wp, b_mass, has_walls, b_chunk, b_first,
                            w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                            mv_vel, mv_omega, mv_apt, w_active,
-                           sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                           sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
                            pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, TM)
     else:
         contact_forces_ser(p_chunk, p_seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
                            b_pos, b_vp, b_wp, b_mass, has_walls, b_chunk, b_first,
                            w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                            mv_vel, mv_omega, mv_apt, w_active,
-                           sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                           sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
                            pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, TM)
     t0 = cycles()
     for w in range(wall_f.shape[0]):
@@ -533,7 +533,7 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
     st.C = (np.full((n_s, MAXC), -1, np.int64), np.zeros((n_s, MAXC, 3)), np.zeros((n_s, MAXC, n_hist)),
             np.zeros((n_s, MAXC), np.int64), np.zeros((n_s, MAXC, 3)), np.zeros((n_s, MAXC)),
             np.zeros((n_s, MAXC, 3)), np.zeros((n_s, MAXC), np.bool_), np.zeros((n_s, MAXC), np.int64),
-            np.zeros(n_s, np.int64), np.zeros((n_chunks, max(n_w, 1)), np.int64))
+            np.zeros(n_s, np.int64), np.zeros((n_chunks, max(n_w, 1)), np.int64), np.zeros(n_b, np.uint8))
     if n_chunks == 1:  # serial: the force buffers are the body force arrays themselves
         bufs = (b_f.reshape(1, n_b, 3), b_t.reshape(1, n_b, 3), b_m.reshape(1, n_b))
         buf_r = b_r.reshape(1, n_b, 3)

@@ -550,11 +550,64 @@ def detect_wall_contacts(lo, hi, s_pos, s_rad, w_kind, w_p, w_n, w_r, w_len, ver
 
 
 @njit(cache=True, error_model="numpy")
+def _wall_scatter_block(c, n, wk, wi, mode, law, dt, sl_h, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w):
+    """New histories, forces, torques, wall reactions and rolling-friction moments of a block of
+    gathered wall contacts, added in contact order (the same sums as one contact at a time)."""
+    for q in range(n):
+        s = wi[0, q]; j = wi[1, q]; bb = wi[2, q]; w = wi[3, q]
+        fx = wk[_FX + q]; fy = wk[_FY + q]; fz = wk[_FZ + q]
+        sl_h[s, j, 0] = wk[_HX + q]; sl_h[s, j, 1] = wk[_HY + q]; sl_h[s, j, 2] = wk[_HZ + q]
+        ax = wk[_AAX + q]; ay = wk[_AAY + q]; az = wk[_AAZ + q]
+        buf_f[c, bb, 0] += fx; buf_f[c, bb, 1] += fy; buf_f[c, bb, 2] += fz
+        buf_t[c, bb, 0] += ay * fz - az * fy
+        buf_t[c, bb, 1] += az * fx - ax * fz
+        buf_t[c, bb, 2] += ax * fy - ay * fx
+        buf_w[c, w, 0] -= fx; buf_w[c, w, 1] -= fy; buf_w[c, w, 2] -= fz
+        mur = wk[_PMUR + q]
+        fn = wk[_FN + q]
+        wx = wk[_WAX + q]; wy = wk[_WAY + q]; wz = wk[_WAZ + q]
+        if law == ROLL_EDEM:
+            if mur > 0.0 and fn > 0.0:
+                buf_m[c, bb] += mur * fn * _rolling_arm(ax, ay, az, wx, wy, wz, mode)
+        elif mur > 0.0:
+            # the wall's own rotation does not enter (EDEM RVD and LIGGGHTS both use w_i)
+            r = wk[_RS + q]
+            delta = wk[_DEL + q]
+            rwx = wx; rwy = wy; rwz = wz
+            h0 = 0.0; h1 = 0.0; h2 = 0.0
+            if law == ROLL_RVD:
+                rwx = b_wq[bb, 0]; rwy = b_wq[bb, 1]; rwz = b_wq[bb, 2]
+            elif law == ROLL_EPSD2:
+                h0 = sl_h[s, j, 3]; h1 = sl_h[s, j, 4]; h2 = sl_h[s, j, 5]
+                # LIGGGHTS' wall contacts pass (R - delta/2) / (R - delta) w_i, the contact
+                # radius over the centre's distance from the wall (surface_model_default.h)
+                sc = (r - 0.5 * delta) / (r - delta)
+                rwx = sc * wx; rwy = sc * wy; rwz = sc * wz
+            tx, ty, tz = _rolling_couple(law, rwx, rwy, rwz, wk[_NX + q], wk[_NY + q], wk[_NZ + q], r, delta,
+                                         wk[_PE + q], wk[_PG + q], fn, mur, dt, h0, h1, h2)
+            if law == ROLL_RVD:
+                buf_r[c, bb, 0] -= tx; buf_r[c, bb, 1] -= ty; buf_r[c, bb, 2] -= tz
+            else:
+                if law == ROLL_EPSD2:
+                    sl_h[s, j, 3] = tx; sl_h[s, j, 4] = ty; sl_h[s, j, 5] = tz
+                buf_t[c, bb, 0] -= tx; buf_t[c, bb, 1] -= ty; buf_t[c, bb, 2] -= tz
+
+
+@njit(cache=True, error_model="numpy")
 def _wall_chunk(c, b_lo, b_hi, b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, b_mass,
                 w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                 mv_vel, mv_omega, mv_apt, w_active,
-                sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
                 pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err):
+    """Sphere-wall contacts of the bodies b_lo..b_hi-1 into buffer c.
+
+    The contacts are found (:func:`detect_wall_contacts`) and matched to their history slots
+    sphere by sphere; each is gathered, with its relative velocity, history, damping share and
+    parameters, into a work block of ``PAIR_BLOCK`` contacts, over which the contact law runs
+    as in the sphere-sphere loop (vectorised; every contact gets the operations of a
+    one-at-a-time loop); the results are added in contact order.  ``b_whist[bb]`` is 1 while
+    body bb holds wall histories, so that a body far from every wall costs a few reads.
+    """
     dt = fp[FP_DT]
     maxov = fp[FP_MAXOV]
     mode = ip[IP_ROLL_MODE]
@@ -565,6 +618,9 @@ def _wall_chunk(c, b_lo, b_hi, b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, 
     n_hist = sl_h.shape[2]
     detect_wall_contacts(b_first[b_lo], b_first[b_hi], s_pos, s_rad, w_kind, w_p, w_n, w_r, w_len, verts, tris,
                          tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list, c_wall, c_n, c_d, c_p, c_face, c_cnt)
+    wk = np.empty(_W_SIZE)
+    wi = np.empty((4, PAIR_BLOCK), np.uint64)
+    q = np.uint64(0)
     for bb in range(b_lo, b_hi):
         s0 = b_first[bb]
         s1 = b_first[bb + 1]
@@ -573,12 +629,14 @@ def _wall_chunk(c, b_lo, b_hi, b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, 
             if c_cnt[s] != 0:
                 any_c = True
         if not any_c:
-            # a body touching no wall: just forget its wall histories
-            for s in range(s0, s1):
-                for j in range(MAXC):
-                    if sl_wall[s, j] != -1:
+            # a body touching no wall: forget its wall histories
+            if b_whist[bb] != 0:
+                for s in range(s0, s1):
+                    for j in range(MAXC):
                         sl_wall[s, j] = -1
+                b_whist[bb] = 0
             continue
+        b_whist[bb] = 1
         for s in range(s0, s1):
             n_c = c_cnt[s]
             for k in range(n_c):
@@ -636,51 +694,29 @@ def _wall_chunk(c, b_lo, b_hi, b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, 
                     vy -= mv_vel[w, 1] + oz * rx - ox * rz
                     vz -= mv_vel[w, 2] + ox * ry - oy * rx
                 mw = w_mat[w]
-                m_eff = mb / wcount[c, w] if share else mb
-                if tang == 0:
-                    fx, fy, fz, hx, hy, hz, fn = hertz_mindlin(
-                        delta, nx, ny, nz, vx, vy, vz, sl_h[s, j, 0], sl_h[s, j, 1], sl_h[s, j, 2],
-                        r, m_eff, pair_tab[ms, mw, 0], pair_tab[ms, mw, 1],
-                        pair_tab[ms, mw, 2], pair_tab[ms, mw, 3], dt, clamp, pair_tab[ms, mw, 5])
-                else:
-                    fx, fy, fz, hx, hy, hz, fn = hertz_mindlin_liggghts(
-                        delta, nx, ny, nz, vx, vy, vz, sl_h[s, j, 0], sl_h[s, j, 1], sl_h[s, j, 2],
-                        r, m_eff, pair_tab[ms, mw, 0], pair_tab[ms, mw, 1],
-                        pair_tab[ms, mw, 2], pair_tab[ms, mw, 3], dt, clamp, pair_tab[ms, mw, 5])
-                sl_h[s, j, 0] = hx; sl_h[s, j, 1] = hy; sl_h[s, j, 2] = hz
-                buf_f[c, bb, 0] += fx; buf_f[c, bb, 1] += fy; buf_f[c, bb, 2] += fz
-                buf_t[c, bb, 0] += ay * fz - az * fy
-                buf_t[c, bb, 1] += az * fx - ax * fz
-                buf_t[c, bb, 2] += ax * fy - ay * fx
-                buf_w[c, w, 0] -= fx; buf_w[c, w, 1] -= fy; buf_w[c, w, 2] -= fz
-                mur = pair_tab[ms, mw, 4]
-                if law == ROLL_EDEM:
-                    if mur > 0.0 and fn > 0.0:
-                        buf_m[c, bb] += mur * fn * _rolling_arm(ax, ay, az, wx, wy, wz, mode)
-                elif mur > 0.0:
-                    # the wall's own rotation does not enter (EDEM RVD and LIGGGHTS both use w_i)
-                    rwx = wx; rwy = wy; rwz = wz
-                    h0 = 0.0; h1 = 0.0; h2 = 0.0
-                    if law == ROLL_RVD:
-                        rwx = b_wq[bb, 0]; rwy = b_wq[bb, 1]; rwz = b_wq[bb, 2]
-                    elif law == ROLL_EPSD2:
-                        h0 = sl_h[s, j, 3]; h1 = sl_h[s, j, 4]; h2 = sl_h[s, j, 5]
-                        # LIGGGHTS' wall contacts pass (R - delta/2) / (R - delta) w_i, the contact
-                        # radius over the centre's distance from the wall (surface_model_default.h)
-                        sc = (r - 0.5 * delta) / (r - delta)
-                        rwx = sc * wx; rwy = sc * wy; rwz = sc * wz
-                    tx, ty, tz = _rolling_couple(law, rwx, rwy, rwz, nx, ny, nz, r, delta, pair_tab[ms, mw, 0],
-                                                 pair_tab[ms, mw, 1], fn, mur, dt, h0, h1, h2)
-                    if law == ROLL_RVD:
-                        buf_r[c, bb, 0] -= tx; buf_r[c, bb, 1] -= ty; buf_r[c, bb, 2] -= tz
-                    else:
-                        if law == ROLL_EPSD2:
-                            sl_h[s, j, 3] = tx; sl_h[s, j, 4] = ty; sl_h[s, j, 5] = tz
-                        buf_t[c, bb, 0] -= tx; buf_t[c, bb, 1] -= ty; buf_t[c, bb, 2] -= tz
-        if any_c:
-            for s in range(s0, s1):
-                for k in range(c_cnt[s]):
-                    wcount[c, c_wall[s, k]] = 0
+                wk[_DEL + q] = delta
+                wk[_NX + q] = nx; wk[_NY + q] = ny; wk[_NZ + q] = nz
+                wk[_VX + q] = vx; wk[_VY + q] = vy; wk[_VZ + q] = vz
+                wk[_HX + q] = sl_h[s, j, 0]; wk[_HY + q] = sl_h[s, j, 1]; wk[_HZ + q] = sl_h[s, j, 2]
+                wk[_RS + q] = r
+                wk[_MS + q] = mb / wcount[c, w] if share else mb
+                wk[_PE + q] = pair_tab[ms, mw, 0]; wk[_PG + q] = pair_tab[ms, mw, 1]
+                wk[_PBETA + q] = pair_tab[ms, mw, 2]; wk[_PMU + q] = pair_tab[ms, mw, 3]
+                wk[_PMUR + q] = pair_tab[ms, mw, 4]; wk[_PGT + q] = pair_tab[ms, mw, 5]
+                wk[_AAX + q] = ax; wk[_AAY + q] = ay; wk[_AAZ + q] = az
+                wk[_WAX + q] = wx; wk[_WAY + q] = wy; wk[_WAZ + q] = wz
+                wi[0, q] = s; wi[1, q] = j; wi[2, q] = bb; wi[3, q] = w
+                q += _U1
+                if q == _UBLOCK:
+                    _law_block(q, wk, dt, clamp, tang)
+                    _wall_scatter_block(c, q, wk, wi, mode, law, dt, sl_h, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w)
+                    q = np.uint64(0)
+        for s in range(s0, s1):
+            for k in range(c_cnt[s]):
+                wcount[c, c_wall[s, k]] = 0
+    if q > 0:
+        _law_block(q, wk, dt, clamp, tang)
+        _wall_scatter_block(c, q, wk, wi, mode, law, dt, sl_h, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w)
 
 
 # --------------------------------------------------------------------------------------
@@ -693,7 +729,7 @@ def _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos
                    b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
                    w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                    mv_vel, mv_omega, mv_apt, w_active,
-                   sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                   sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
                    pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, tm):
     """Chunk c's sphere-sphere then sphere-wall contacts; their cycle counts go to
     ``tm[c, TM_PAIRS]`` and ``tm[c, TM_WALLS]`` (a row per chunk: no two threads share one)."""
@@ -706,7 +742,7 @@ def _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos
         _wall_chunk(c, b_chunk[c], b_chunk[c + 1], b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, b_mass,
                     w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                     mv_vel, mv_omega, mv_apt, w_active,
-                    sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                    sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
                     pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err)
         tm[c, TM_WALLS] += cycles() - t1
 
@@ -716,7 +752,7 @@ def contact_forces_par(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_po
                        b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
                        w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                        mv_vel, mv_omega, mv_apt, w_active,
-                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
                        pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, tm):
     """Sphere-sphere (pair chunk c) and sphere-wall (body chunk c) forces into buffer c, the
     chunks in parallel: one parallel launch per step for all contacts."""
@@ -726,7 +762,7 @@ def contact_forces_par(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_po
                        b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
                        w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                        mv_vel, mv_omega, mv_apt, w_active,
-                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
                        pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, tm)
 
 
@@ -735,7 +771,7 @@ def contact_forces_ser(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_po
                        b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
                        w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                        mv_vel, mv_omega, mv_apt, w_active,
-                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
                        pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, tm):
     """Serial :func:`contact_forces_par`."""
     nc = p_chunk.shape[0] - 1
@@ -744,5 +780,5 @@ def contact_forces_ser(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_po
                        b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
                        w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                        mv_vel, mv_omega, mv_apt, w_active,
-                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount,
+                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
                        pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, tm)

@@ -20,6 +20,12 @@ from numba import njit, prange
 
 from .kernels import closest_point_cylinder, closest_point_triangle
 
+# A point whose distance from a triangle's plane, or from the plane through one of its edges
+# perpendicular to the triangle, is at least d (1 + PLANE_REJECT_MARGIN) on the far side is
+# farther than d from the triangle: the margin (1e-9 of a sphere's reach) is far above the
+# rounding of either distance (about 1e-16 of the coordinates)
+PLANE_REJECT_MARGIN = 1.0 + 1e-9
+
 
 @njit(cache=True)
 def grid_setup(pos, cell_min, max_cells):
@@ -94,7 +100,10 @@ def _body_pairs(bb, w, cap_end, out_i, out_j, b_first, pos, rad, sbody, skin, lo
     (``out_i`` empty: count only).  ``cpos`` holds x, y, z, r, body of the spheres in cell
     order (contiguous reads in the inner loop)."""
     k = w
-    for i in range(b_first[bb], b_first[bb + 1]):
+    i0 = b_first[bb]
+    m_loc = b_first[bb + 1] - i0
+    n_s = pos.shape[0]
+    for i in range(i0, b_first[bb + 1]):
         xi = pos[i, 0]; yi = pos[i, 1]; zi = pos[i, 2]
         ri = rad[i] + skin
         ix, iy, iz = _cell_of(xi, yi, zi, lo, cell, nx, ny, nz)
@@ -114,17 +123,25 @@ def _body_pairs(bb, w, cap_end, out_i, out_j, b_first, pos, rad, sbody, skin, lo
                         k += 1
     if k > cap_end:
         return -(k - w)
-    # insertion sort by (body of j, i, j): body pairs become contiguous segments
-    for u in range(w + 1, k):
-        ci = out_i[u]; cj = out_j[u]; cb = sbody[cj]
+    # sorted by (body of j, i, j), so that body pairs become contiguous segments: one integer
+    # key per pair (body of j, then i's place in its body, then j; below n_b * m_loc * n_s),
+    # insertion-sorted, then decoded
+    n_new = k - w
+    keys = np.empty(n_new, np.int64)
+    for u in range(n_new):
+        j = out_j[w + u]
+        keys[u] = (np.int64(sbody[j]) * m_loc + (out_i[w + u] - i0)) * n_s + j
+    for u in range(1, n_new):
+        ku = keys[u]
         v = u - 1
-        while v >= w and (sbody[out_j[v]] > cb or (sbody[out_j[v]] == cb and
-                                                    (out_i[v] > ci or (out_i[v] == ci and out_j[v] > cj)))):
-            out_i[v + 1] = out_i[v]
-            out_j[v + 1] = out_j[v]
+        while v >= 0 and keys[v] > ku:
+            keys[v + 1] = keys[v]
             v -= 1
-        out_i[v + 1] = ci
-        out_j[v + 1] = cj
+        keys[v + 1] = ku
+    for u in range(n_new):
+        ku = keys[u]
+        out_j[w + u] = ku % n_s
+        out_i[w + u] = i0 + (ku // n_s) % m_loc
     return k
 
 
@@ -160,10 +177,10 @@ def _segments(pi, pj, sbody, n_bodies):
 
 @njit(cache=True)
 def build_pairs_ser(pos, rad, sbody, b_first, skin, lo, cell, nx, ny, nz, cell_start, items, cap_hint):
-    cpos = _cell_sorted(pos, rad, sbody, items)
     """Sphere pairs of different bodies with gap < skin, sorted by body pair:
     ``(pi, pj, key, seg)``; ``key = body_i * n_bodies + body_j``, ``seg`` the segment starts.
     One pass into arrays of ``cap_hint`` entries, grown when needed."""
+    cpos = _cell_sorted(pos, rad, sbody, items)
     n_b = b_first.shape[0] - 1
     cap = max(cap_hint, 16)
     pi = np.empty(cap, np.int32)
@@ -190,22 +207,53 @@ def build_pairs_ser(pos, rad, sbody, b_first, skin, lo, cell, nx, ny, nz, cell_s
 
 
 @njit(cache=True, parallel=True)
-def build_pairs_par(pos, rad, sbody, b_first, skin, lo, cell, nx, ny, nz, cell_start, items, cap_hint):
+def build_pairs_par(pos, rad, sbody, b_first, skin, lo, cell, nx, ny, nz, cell_start, items, cap_hint, n_parts):
+    """Parallel :func:`build_pairs_ser`: the bodies in ``n_parts`` consecutive ranges of about
+    equal sphere count, each range built on its own (one pass, into its own row) and the rows
+    joined in body order, so the list is the serial one."""
     cpos = _cell_sorted(pos, rad, sbody, items)
-    """Parallel :func:`build_pairs_ser` (a count pass, then a fill pass, over the bodies)."""
     n_b = b_first.shape[0] - 1
-    cnt = np.zeros(n_b + 1, np.int64)
-    dummy = np.empty(0, np.int32)
-    for bb in prange(n_b):
-        cnt[bb + 1] = -_body_pairs(bb, 0, -1, dummy, dummy, b_first, pos, rad, sbody, skin, lo, cell, nx, ny, nz,
-                                   cell_start, items, cpos)
-    for bb in range(n_b):
-        cnt[bb + 1] += cnt[bb]
-    pi = np.empty(cnt[n_b], np.int32)
-    pj = np.empty(cnt[n_b], np.int32)
-    for bb in prange(n_b):
-        _body_pairs(bb, cnt[bb], cnt[bb + 1], pi, pj, b_first, pos, rad, sbody, skin, lo, cell, nx, ny, nz,
-                    cell_start, items, cpos)
+    bounds = chunk_bounds(b_first, n_parts)
+    cap = max(cap_hint // n_parts + cap_hint // 8, 64)
+    ends = np.zeros(n_parts, np.int64)   # entries of each range (what it needs, when its row is full)
+    full = np.zeros(n_parts, np.bool_)
+    while True:
+        out_i = np.empty((n_parts, cap), np.int32)
+        out_j = np.empty((n_parts, cap), np.int32)
+        for p in prange(n_parts):
+            w = 0
+            full[p] = False
+            for bb in range(bounds[p], bounds[p + 1]):
+                if full[p]:  # count only
+                    w -= _body_pairs(bb, 0, -1, out_i[p], out_j[p], b_first, pos, rad, sbody, skin, lo, cell,
+                                     nx, ny, nz, cell_start, items, cpos)
+                    continue
+                r = _body_pairs(bb, w, cap, out_i[p], out_j[p], b_first, pos, rad, sbody, skin, lo, cell, nx, ny,
+                                nz, cell_start, items, cpos)
+                if r >= 0:
+                    w = r
+                else:
+                    full[p] = True
+                    w -= r
+            ends[p] = w
+        need = 0
+        for p in range(n_parts):
+            if full[p]:
+                need = max(need, ends[p])
+        if need == 0:
+            break
+        cap = need + need // 4 + 64
+    total = 0
+    for p in range(n_parts):
+        total += ends[p]
+    pi = np.empty(total, np.int32)
+    pj = np.empty(total, np.int32)
+    k = 0
+    for p in range(n_parts):
+        for u in range(ends[p]):
+            pi[k] = out_i[p, u]
+            pj[k] = out_j[p, u]
+            k += 1
     key, seg = _segments(pi, pj, sbody, n_b)
     return pi, pj, key, seg
 
@@ -269,7 +317,7 @@ def chunk_bounds(weights_start, n_chunks):
 
 
 @njit(cache=True)
-def build_wall_candidates(pos, rad, skin, w_kind, w_p, w_n, w_r, w_len, brute, verts, tris,
+def build_wall_candidates(pos, rad, skin, w_kind, w_p, w_n, w_r, w_len, brute, verts, tris, tri_n,
                           lo, cell, nx, ny, nz, cell_start, items):
     """Sphere -> wall candidates with gap < skin, CSR ``(m_start (n+1,), m_tri)``.
 
@@ -312,8 +360,21 @@ def build_wall_candidates(pos, rad, skin, w_kind, w_p, w_n, w_r, w_len, brute, v
                 hit_e[m] = -(w + 1)
                 m += 1
     # triangles, each against the spheres of the cells its box (grown by rmax + skin) covers
+    ed = np.empty((3, 4))  # the triangle's edges: in-plane outward unit normal, offset
     for t in range(nt):
         a = tris[t, 0]; b = tris[t, 1]; c = tris[t, 2]
+        for k in range(3):
+            u = tris[t, k]; v = tris[t, (k + 1) % 3]
+            ex = verts[v, 0] - verts[u, 0]; ey = verts[v, 1] - verts[u, 1]; ez = verts[v, 2] - verts[u, 2]
+            # (edge) x (normal) points out of the triangle for counter-clockwise vertices
+            ox = ey * tri_n[t, 2] - ez * tri_n[t, 1]
+            oy = ez * tri_n[t, 0] - ex * tri_n[t, 2]
+            oz = ex * tri_n[t, 1] - ey * tri_n[t, 0]
+            on = math.sqrt(ox * ox + oy * oy + oz * oz)
+            if on > 0.0:
+                ox /= on; oy /= on; oz /= on
+            ed[k, 0] = ox; ed[k, 1] = oy; ed[k, 2] = oz
+            ed[k, 3] = ox * verts[u, 0] + oy * verts[u, 1] + oz * verts[u, 2]
         for k in range(3):
             blo[k] = min(verts[a, k], verts[b, k], verts[c, k]) - rmax - skin
             bhi[k] = max(verts[a, k], verts[b, k], verts[c, k]) + rmax + skin
@@ -326,13 +387,23 @@ def build_wall_candidates(pos, rad, skin, w_kind, w_p, w_n, w_r, w_len, brute, v
                     cc = (ax * ny + ay) * nz + az
                     for q in range(cell_start[cc], cell_start[cc + 1]):
                         i = items[q]
+                        lim = rad[i] + skin
+                        dpl = ((pos[i, 0] - verts[a, 0]) * tri_n[t, 0] + (pos[i, 1] - verts[a, 1]) * tri_n[t, 1]
+                               + (pos[i, 2] - verts[a, 2]) * tri_n[t, 2])
+                        reach = lim * PLANE_REJECT_MARGIN
+                        if abs(dpl) >= reach:
+                            continue
+                        x = pos[i, 0]; y = pos[i, 1]; z = pos[i, 2]
+                        if (x * ed[0, 0] + y * ed[0, 1] + z * ed[0, 2] - ed[0, 3] >= reach
+                                or x * ed[1, 0] + y * ed[1, 1] + z * ed[1, 2] - ed[1, 3] >= reach
+                                or x * ed[2, 0] + y * ed[2, 1] + z * ed[2, 2] - ed[2, 3] >= reach):
+                            continue
                         qx, qy, qz, reg = closest_point_triangle(
                             pos[i, 0], pos[i, 1], pos[i, 2],
                             verts[a, 0], verts[a, 1], verts[a, 2],
                             verts[b, 0], verts[b, 1], verts[b, 2],
                             verts[c, 0], verts[c, 1], verts[c, 2])
                         dx = pos[i, 0] - qx; dy = pos[i, 1] - qy; dz = pos[i, 2] - qz
-                        lim = rad[i] + skin
                         if dx * dx + dy * dy + dz * dz < lim * lim:
                             if m == cap:
                                 hit_s, hit_e, cap = _grow_hits(hit_s, hit_e, m)
