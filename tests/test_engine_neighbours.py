@@ -66,9 +66,9 @@ def test_pair_lists_are_the_brute_force_list(seed):
     assert len(ref) > 500  # a dense cloud: many bodies with several neighbours
     g = _grid(pos, rad, skin)
     got = [N.build_pairs_ser(pos, rad, body, b_first, skin, *g, 16)]
-    for n_parts, cap_hint in ((1, 10 * len(ref)), (2, len(ref)), (3, 16), (7, 16)):
+    for n_parts, cap_hint, n_threads in ((1, 10 * len(ref), 1), (2, len(ref), 2), (3, 16, 2), (7, 16, 3)):
         # cap_hint 16: every range's row overflows and is rebuilt at the size it needs
-        got.append(N.build_pairs_par(pos, rad, body, b_first, skin, *g, cap_hint, n_parts))
+        got.append(N.build_pairs_par(pos, rad, body, b_first, skin, *g, cap_hint, n_parts, n_threads))
     for pi, pj, key, seg in got:
         assert list(zip(key.tolist(), pi.tolist(), pj.tolist())) == ref
         starts = [0] + [k for k in range(1, len(ref)) if ref[k][0] != ref[k - 1][0]] + [len(ref)]

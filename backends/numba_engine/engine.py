@@ -122,7 +122,8 @@ def _rebuild(S, W, NL, b_first, n_chunks, fp):
         # the same lists as the serial build (body by body, in body order), the bodies shared
         # out among the threads in ranges
         pi, pj, key, seg = build_pairs_par(s_pos, s_rad, s_body, b_first, skin, lo, cell, nx, ny, nz, cs, items,
-                                          p_i.shape[0] + p_i.shape[0] // 4 + 64, n_chunks)
+                                          p_i.shape[0] + p_i.shape[0] // 4 + 64, n_chunks,
+                                          int(fp[FP_THREADS]))
     else:
         pi, pj, key, seg = build_pairs_ser(s_pos, s_rad, s_body, b_first, skin, lo, cell, nx, ny, nz, cs, items,
                                           p_i.shape[0] + p_i.shape[0] // 4 + 64)

@@ -55,6 +55,7 @@ N_IP = 5
 # float parameters fp[...]
 FP_DT = 0
 FP_MAXOV = 1
+FP_THREADS = 14  # the run's thread count: how the chunks are shared out, never what they compute
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -757,13 +758,15 @@ def contact_forces_par(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_po
     """Sphere-sphere (pair chunk c) and sphere-wall (body chunk c) forces into buffer c, the
     chunks in parallel: one parallel launch per step for all contacts."""
     nc = p_chunk.shape[0] - 1
-    for c in prange(nc):
-        _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
-                       b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
-                       w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
-                       mv_vel, mv_omega, mv_apt, w_active,
-                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
-                       pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, tm)
+    nt = max(min(int(fp[FP_THREADS]), nc), 1)
+    for t in prange(nt):  # thread t takes chunks t, t + nt, ... (neighbouring chunks differ in work)
+        for c in range(t, nc, nt):
+            _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
+                           b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
+                           w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
+                           mv_vel, mv_omega, mv_apt, w_active,
+                           sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
+                           pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, tm)
 
 
 @njit(cache=True, error_model="numpy")

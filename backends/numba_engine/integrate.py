@@ -33,6 +33,7 @@ FP_DOM_LO = 5
 FP_DOM_HI = 8
 FP_PREDICT = 12
 FP_COUPLES = 13
+FP_THREADS = 14  # the run's thread count: how the chunks are shared out, never what they compute
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -343,10 +344,12 @@ def bodies_par(b_chunk, c_max, n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_
                err):
     """:func:`_bodies_range` over the body chunks in parallel; returns the largest displacement."""
     nc = b_chunk.shape[0] - 1
-    for c in prange(nc):
-        c_max[c] = _bodies_range(b_chunk[c], b_chunk[c + 1], n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q, b_L, b_w,
-                                 b_mass, b_inertia, b_iso, b_first, s_loc, s_pos, s_ref, b_f, b_t, b_m, b_vp, b_wp,
-                                 b_r, b_wq, buf_f, buf_t, buf_m, buf_r, fp, err)
+    nt = max(min(int(fp[FP_THREADS]), nc), 1)
+    for t in prange(nt):  # thread t takes chunks t, t + nt, ...
+        for c in range(t, nc, nt):
+            c_max[c] = _bodies_range(b_chunk[c], b_chunk[c + 1], n_kick, reduce, h, do_drift, dt, b_pos, b_vel, b_q,
+                                     b_L, b_w, b_mass, b_inertia, b_iso, b_first, s_loc, s_pos, s_ref, b_f, b_t, b_m,
+                                     b_vp, b_wp, b_r, b_wq, buf_f, buf_t, buf_m, buf_r, fp, err)
     d = 0.0
     for c in range(nc):
         d = max(d, c_max[c])

@@ -207,10 +207,12 @@ def build_pairs_ser(pos, rad, sbody, b_first, skin, lo, cell, nx, ny, nz, cell_s
 
 
 @njit(cache=True, parallel=True)
-def build_pairs_par(pos, rad, sbody, b_first, skin, lo, cell, nx, ny, nz, cell_start, items, cap_hint, n_parts):
+def build_pairs_par(pos, rad, sbody, b_first, skin, lo, cell, nx, ny, nz, cell_start, items, cap_hint, n_parts,
+                    n_threads):
     """Parallel :func:`build_pairs_ser`: the bodies in ``n_parts`` consecutive ranges of about
-    equal sphere count, each range built on its own (one pass, into its own row) and the rows
-    joined in body order, so the list is the serial one."""
+    equal sphere count, each range built on its own (one pass, into its own row; thread t of
+    ``n_threads`` takes ranges t, t + n_threads, ...) and the rows joined in body order, so the
+    list is the serial one."""
     cpos = _cell_sorted(pos, rad, sbody, items)
     n_b = b_first.shape[0] - 1
     bounds = chunk_bounds(b_first, n_parts)
@@ -220,22 +222,24 @@ def build_pairs_par(pos, rad, sbody, b_first, skin, lo, cell, nx, ny, nz, cell_s
     while True:
         out_i = np.empty((n_parts, cap), np.int32)
         out_j = np.empty((n_parts, cap), np.int32)
-        for p in prange(n_parts):
-            w = 0
-            full[p] = False
-            for bb in range(bounds[p], bounds[p + 1]):
-                if full[p]:  # count only
-                    w -= _body_pairs(bb, 0, -1, out_i[p], out_j[p], b_first, pos, rad, sbody, skin, lo, cell,
-                                     nx, ny, nz, cell_start, items, cpos)
-                    continue
-                r = _body_pairs(bb, w, cap, out_i[p], out_j[p], b_first, pos, rad, sbody, skin, lo, cell, nx, ny,
-                                nz, cell_start, items, cpos)
-                if r >= 0:
-                    w = r
-                else:
-                    full[p] = True
-                    w -= r
-            ends[p] = w
+        nt = max(min(n_threads, n_parts), 1)
+        for t in prange(nt):  # thread t takes ranges t, t + nt, ... (denser ranges cost more)
+            for p in range(t, n_parts, nt):
+                w = 0
+                full[p] = False
+                for bb in range(bounds[p], bounds[p + 1]):
+                    if full[p]:  # count only
+                        w -= _body_pairs(bb, 0, -1, out_i[p], out_j[p], b_first, pos, rad, sbody, skin, lo, cell,
+                                         nx, ny, nz, cell_start, items, cpos)
+                        continue
+                    r = _body_pairs(bb, w, cap, out_i[p], out_j[p], b_first, pos, rad, sbody, skin, lo, cell, nx, ny,
+                                    nz, cell_start, items, cpos)
+                    if r >= 0:
+                        w = r
+                    else:
+                        full[p] = True
+                        w -= r
+                ends[p] = w
         need = 0
         for p in range(n_parts):
             if full[p]:
