@@ -460,6 +460,13 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
         s_mat.append(np.full(t.n_spheres, mat_id[t.material], np.int64))
         s_body.append(np.full(t.n_spheres, k, np.int64))
     n_s = int(b_first[-1])
+    # the neighbour lists hold sphere indices as int32 and sort a body's pairs by the integer
+    # (body of j, place of i in its body, j), below n_bodies x spheres of the largest body x n_s
+    m_max = int(np.max(np.diff(b_first))) if n_b else 0
+    if n_s >= 2**31 or n_b * m_max * max(n_s, 1) >= 2**62:
+        raise SceneError(f"The scene has {n_b} bodies and {n_s} spheres (up to {m_max} in one body); the "
+                         f"built-in engine accepts fewer than 2**31 spheres and n_bodies x spheres of the "
+                         f"largest body x n_spheres below 2**62.")
     s_loc = np.vstack(s_loc) if n_s else np.zeros((0, 3))
     s_rad = np.concatenate(s_rad) if n_s else np.zeros(0)
     s_mat = np.concatenate(s_mat) if n_s else np.zeros(0, np.int64)
