@@ -15,6 +15,7 @@ over the seeds (``--json`` for a machine-readable copy).
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import sys
@@ -31,6 +32,17 @@ def quick_options() -> dict:
     cfg = yaml.safe_load((Path(__file__).with_name("rice_straw_quick.yaml")).read_text())
     step = next(s for s in cfg["steps"] if s.get("test") == "lifting-cylinder")
     return dict(step.get("options", {}))
+
+
+def run_tag(size: str, mu_s: float, mu_r: float, opts: dict, extra: dict) -> str:
+    """The folder name of a parameter set's piles: the settings spelt out, or, where that would
+    pass 120 characters (a file name has at most 255 bytes), the size and straw-straw values
+    followed by a digest of the whole."""
+    tag = "_".join([size, f"mus{mu_s:g}", f"mur{mu_r:g}"] + [f"{k}{v}" for k, v in sorted(opts.items())]
+                   + [f"{k}{v:g}" for k, v in sorted(extra.items())])
+    if len(tag) > 120:
+        tag = f"{size}_mus{mu_s:g}_mur{mu_r:g}_{hashlib.sha256(tag.encode()).hexdigest()[:16]}"
+    return tag
 
 
 def run_one(job: dict) -> dict:
@@ -120,8 +132,7 @@ def main(argv=None) -> int:
         except ValueError:
             ap.error(f"--param {kv!r}: the value {v!r} is not a number")
     params.update(extra)
-    tag = "_".join([a.size, f"mus{mu_s:g}", f"mur{mu_r:g}"] + [f"{k}{v}" for k, v in sorted(opts.items())]
-                   + [f"{k}{v:g}" for k, v in sorted(extra.items())])
+    tag = run_tag(a.size, mu_s, mu_r, opts, extra)
     jobs = [{"seed": s, "threads": a.threads, "params": params, "options": {**opts, "seed": s},
              "path": str(Path(a.out) / tag / f"seed{s}.npz")}
             for s in range(a.first_seed, a.first_seed + a.seeds)]

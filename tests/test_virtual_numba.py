@@ -358,3 +358,22 @@ def test_pile_noise_script_refuses_a_malformed_param(capsys):
         assert exc.value.code == 2
         err = capsys.readouterr().err
         assert bad in err and words in err
+
+
+def test_pile_noise_folder_names_stay_short_and_distinct():
+    # four contact parameters spelt out made a folder name longer than a file system takes
+    # (255 bytes): long ones become the size, the straw-straw values and a digest of the whole
+    import importlib.util
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "examples" / "pile_noise.py"
+    spec = importlib.util.spec_from_file_location("pile_noise", script)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    opts = {"tube_inner_diameter_mm": 80, "tube_height_mm": 60, "n_straws": 600, "n_spheres": 3}
+    extra = {"straw-steel.restitution": 0.36476, "straw-steel.static_friction": 0.36669,
+             "straw-steel.rolling_friction": 0.14672, "straw-straw.restitution": 0.24404}
+    a = mod.run_tag("quick", 0.325, 0.05, opts, extra)
+    b = mod.run_tag("quick", 0.325, 0.05, opts, dict(extra, **{"straw-straw.restitution": 0.24405}))
+    assert len(a) <= 120 and a.startswith("quick_mus0.325_mur0.05_") and a != b
+    assert mod.run_tag("quick", 0.325, 0.05, {"n_straws": 600}, {}) == "quick_mus0.325_mur0.05_n_straws600"
