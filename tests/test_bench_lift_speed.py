@@ -1,20 +1,16 @@
 """The decision rule of bench/lift_speed.py: a faster lift speed may become the default only if
 |d| + t SE_d < 1.0 deg (Welch's two one-sided tests at alpha 0.05)."""
 
-import importlib.util
 import math
-from pathlib import Path
 
 import pytest
 from scipy import stats
 
+from tests.scripts import load_script
+
 
 def _bench():
-    path = Path(__file__).resolve().parents[1] / "bench" / "lift_speed.py"
-    spec = importlib.util.spec_from_file_location("lift_speed", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("bench/lift_speed.py")
 
 
 def test_rule_on_hand_values():

@@ -2,20 +2,16 @@
 mean angles, built-in preset - LIGGGHTS, within +-1.5 deg at alpha 0.05, on the seeds both
 engines have run."""
 
-import importlib.util
 import math
-from pathlib import Path
 
 import pytest
 from scipy import stats
 
+from tests.scripts import load_script
+
 
 def _bench():
-    path = Path(__file__).resolve().parents[1] / "bench" / "matched_piles.py"
-    spec = importlib.util.spec_from_file_location("matched_piles", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("bench/matched_piles.py")
 
 
 def test_interval_on_hand_values():

@@ -344,14 +344,9 @@ def test_simulate_prints_the_pile_noise(capsys):
 def test_pile_noise_script_refuses_a_malformed_param(capsys):
     # examples/pile_noise.py --param PAIR.NAME=VALUE: a bad one stops before any pile is run,
     # naming the argument and what is accepted
-    import importlib.util
+    from tests.scripts import load_script
 
-    from pathlib import Path
-
-    script = Path(__file__).resolve().parents[1] / "examples" / "pile_noise.py"
-    spec = importlib.util.spec_from_file_location("pile_noise", script)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("examples/pile_noise.py")
     for bad, words in (("straw-steel", "expected PAIR.NAME=VALUE"), ("straw-steel.restitution=high", "not a number")):
         with pytest.raises(SystemExit) as exc:
             mod.main(["--param", bad])
@@ -363,13 +358,9 @@ def test_pile_noise_script_refuses_a_malformed_param(capsys):
 def test_pile_noise_folder_names_stay_short_and_distinct():
     # four contact parameters spelt out made a folder name longer than a file system takes
     # (255 bytes): long ones become the size, the straw-straw values and a digest of the whole
-    import importlib.util
-    from pathlib import Path
+    from tests.scripts import load_script
 
-    script = Path(__file__).resolve().parents[1] / "examples" / "pile_noise.py"
-    spec = importlib.util.spec_from_file_location("pile_noise", script)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("examples/pile_noise.py")
     opts = {"tube_inner_diameter_mm": 80, "tube_height_mm": 60, "n_straws": 600, "n_spheres": 3}
     extra = {"straw-steel.restitution": 0.36476, "straw-steel.static_friction": 0.36669,
              "straw-steel.rolling_friction": 0.14672, "straw-straw.restitution": 0.24404}
