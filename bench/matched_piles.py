@@ -22,8 +22,9 @@ at a time to both engines from ``--min-seeds`` until that interval lies inside +
 ("undecided": the interval straddles a bound).  Adding seeds until a test decides makes the
 nominal 5 % error rates approximate; the table reports every seed run.
 
-Every finished pile is appended to ``--out`` as one JSON line (case, engine, seed, options,
-angle, its within-pile SE, wall time, or the error), and piles already there are not run again,
+Every finished pile is appended to ``--out`` as one JSON line (case, engine and its version,
+seed, options, angle, its within-pile SE, wall time, or the error), and piles already there at
+the same options and engine versions are not run again,
 so the study can be stopped and resumed, or extended with a larger ``--max-seeds``; ``--no-run``
 prints the table of what is there.  The table is markdown (docs/agreement.md), ``--json`` the
 same rows with every statistic.
@@ -88,6 +89,17 @@ def engines(model: str) -> tuple[str, str]:
     return f"numba-liggghts-{model}", f"liggghts-{model}"
 
 
+def make_backend(engine: str):
+    """``numba-liggghts-M``: the built-in engine under the preset; ``liggghts-M``: LIGGGHTS 3.8."""
+    if engine.startswith("numba-"):
+        from backends.numba_engine import NumbaBackend
+
+        return NumbaBackend(threads=1, contact_model=engine[len("numba-"):])
+    from backends.liggghts import LiggghtsBackend
+
+    return LiggghtsBackend(rolling_model=engine[len("liggghts-"):])
+
+
 def worker(case: str, engine: str, seed: int) -> dict:
     """One pile in this process.  The lifting cylinder runs with its cone check off and the
     heap's apex ratio is read afterwards, so that a domed heap is counted, not lost."""
@@ -99,15 +111,8 @@ def worker(case: str, engine: str, seed: int) -> dict:
 
     test, _, _ = CASES[case]
     opts = dict(case_options(case), seed=seed)
-    if engine.startswith("numba-"):
-        from backends.numba_engine import NumbaBackend
-
-        backend = NumbaBackend(threads=1, contact_model=engine[len("numba-"):])
-    else:
-        from backends.liggghts import LiggghtsBackend
-
-        backend = LiggghtsBackend(rolling_model=engine[len("liggghts-"):])
-    row = {"case": case, "engine": engine, "seed": seed, "options": opts}
+    backend = make_backend(engine)
+    row = {"case": case, "engine": engine, "seed": seed, "options": opts, "version": backend.version()}
     t0 = time.perf_counter()
     try:
         out = get_test(test).run(backend, options=opts)   # parameters: the material's defaults
@@ -255,9 +260,12 @@ def main(argv=None) -> int:
         return 2
     out = Path(a.out)
     rows = [json.loads(line) for line in out.read_text().splitlines() if line.strip()] if out.exists() else []
-    # a pile is reused only at the options it was run with (an example's options may have changed)
-    rows = [r for r in rows if r.get("case") in CASES and r.get("options") == dict(case_options(r["case"]),
-                                                                                  seed=r["seed"])]
+    # a pile is reused only at the options and the engine version it was run with (an example's
+    # options or an engine's results may have changed since)
+    versions = {e: make_backend(e).version() for m in models for e in engines(m)}
+    rows = [r for r in rows if r.get("case") in CASES and r.get("engine") in versions
+            and r.get("version") == versions[r["engine"]]
+            and r.get("options") == dict(case_options(r["case"]), seed=r["seed"])]
     commit = _commit()
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
     t_start = time.perf_counter()

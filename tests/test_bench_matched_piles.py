@@ -52,3 +52,28 @@ def test_summary_uses_the_seeds_both_engines_ran_and_counts_domed_heaps():
     assert res["difference"] == pytest.approx(-1.0)
     assert res["domed"] == {"numba": 1, "liggghts": 0}
     assert res["cones_only"]["n_numba"] == 1      # seed 2's domed numba heap left out there
+
+
+def test_a_stored_pile_of_another_engine_version_or_options_is_not_reused(tmp_path, capsys):
+    import json
+    import shutil
+
+    if shutil.which("liggghts") is None:
+        pytest.skip("the LIGGGHTS adapter's version needs the liggghts binary (apt-get install liggghts)")
+    m = _bench()
+    ours, theirs = m.engines("cdt")
+    opts = m.case_options("lifting-cylinder-quick")
+    good = {e: m.make_backend(e).version() for e in (ours, theirs)}
+    rows = []
+    for seed in (1, 2):
+        for e, a in ((ours, 35.0 + seed), (theirs, 36.0 + seed)):
+            rows.append({"case": "lifting-cylinder-quick", "engine": e, "seed": seed, "options": dict(opts, seed=seed),
+                         "version": good[e], "angle_deg": a, "cone": True, "wall_s": 1.0})
+    stale = dict(rows[0], seed=3, options=dict(opts, seed=3), version="numba-engine 2", angle_deg=90.0)
+    moved = dict(rows[1], seed=3, options=dict(opts, seed=3, n_straws=1), angle_deg=90.0)
+    store = tmp_path / "piles.jsonl"
+    store.write_text("".join(json.dumps(r) + "\n" for r in rows + [stale, moved]))
+    assert m.main(["--no-run", "--json", "--out", str(store), "--cases", "lifting-cylinder-quick",
+                   "--presets", "cdt"]) == 0
+    (res,) = json.loads(capsys.readouterr().out)["rows"]
+    assert res["seeds"] == [1, 2] and res["numba"] == [36.0, 37.0] and res["liggghts"] == [37.0, 38.0]
