@@ -45,8 +45,9 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+for _p in (ROOT, ROOT / "bench"):   # the package, and bench/agreement.py's backends
+    if str(_p) not in sys.path:
+        sys.path.insert(0, str(_p))
 
 MARGIN_DEG = 1.5
 ALPHA = 0.05
@@ -90,21 +91,16 @@ def engines(model: str) -> tuple[str, str]:
 
 
 def make_backend(engine: str):
-    """``numba-liggghts-M``: the built-in engine under the preset; ``liggghts-M``: LIGGGHTS 3.8."""
-    if engine.startswith("numba-"):
-        from backends.numba_engine import NumbaBackend
+    """``numba-liggghts-M``: the built-in engine under the preset; ``liggghts-M``: LIGGGHTS 3.8
+    with rolling model M (bench/agreement.py's backends, one thread)."""
+    from agreement import make_backend as agreement_backend
 
-        return NumbaBackend(threads=1, contact_model=engine[len("numba-"):])
-    from backends.liggghts import LiggghtsBackend
-
-    return LiggghtsBackend(rolling_model=engine[len("liggghts-"):])
+    return agreement_backend(engine if engine.startswith("numba-") else engine[len("liggghts-"):])
 
 
 def worker(case: str, engine: str, seed: int) -> dict:
     """One pile in this process.  The lifting cylinder runs with its cone check off and the
     heap's apex ratio is read afterwards, so that a domed heap is counted, not lost."""
-    import numpy as np
-
     from doe_straw.errors import DoeStrawError
     from doe_straw.virtual.base import get_test
     from doe_straw.virtual.repose import MIN_APEX_RATIO
@@ -119,10 +115,11 @@ def worker(case: str, engine: str, seed: int) -> dict:
         row.update(angle_deg=float(out.indices[INDEX]),
                    se_deg=float(out.indices.get("angle_of_repose_se_deg", math.nan)))
         if test == "lifting-cylinder":
+            # the heap read again for its apex ratio (the indices do not carry it)
             c, r, _ = out.result.sphere_positions_m(out.scene.templates)
             R = out.scene.meta["base_radius_m"]
-            keep = (c[:, 2] > -0.005) & (np.hypot(c[:, 0], c[:, 1]) <= R + 0.005)   # as the test's analysis
-            res = get_test(test).measure_pile(c[keep], r[keep], R, out.options)
+            cyl = get_test(test)
+            res = cyl.measure_pile(*cyl.on_disc(c, r, R), R, out.options)
             row.update(apex_ratio=float(res.apex_ratio), cone=bool(res.apex_ratio >= MIN_APEX_RATIO))
     except DoeStrawError as exc:     # a pile the test cannot read, a body lost by LIGGGHTS: a result here
         row["error"] = f"{type(exc).__name__}: {exc}"
@@ -174,10 +171,9 @@ def summarise(rows: list[dict], cases, models) -> list[dict]:
     for case in cases:
         for m in models:
             ours, theirs = engines(m)
-            seeds = sorted({r["seed"] for r in rows if r["case"] == case and r["engine"] in (ours, theirs)})
             # only seeds both engines have run enter the test (a study stopped mid-round)
-            both = [s for s in seeds if any(r["seed"] == s and r["case"] == case and r["engine"] == ours for r in rows)
-                    and any(r["seed"] == s and r["case"] == case and r["engine"] == theirs for r in rows)]
+            ran = {e: {r["seed"] for r in rows if r["case"] == case and r["engine"] == e} for e in (ours, theirs)}
+            both = sorted(ran[ours] & ran[theirs])
             res = {"case": case, "model": m, "seeds": both,
                    "numba": _angles(rows, case, ours, both), "liggghts": _angles(rows, case, theirs, both)}
             res.update(decide(res["numba"], res["liggghts"]))
@@ -305,7 +301,7 @@ def main(argv=None) -> int:
                 if res["verdict"] == "undecided" and n[m] < a.max_seeds:
                     n[m] = min(n[m] + a.seed_step, a.max_seeds)
                     grow = True
-                elif m not in reported:
+                else:
                     reported.add(m)
                     print(f"{case} {m}: {res['verdict']} after {len(res['seeds'])} seeds", file=sys.stderr,
                           flush=True)

@@ -47,9 +47,11 @@ FULL_PILE = ("1000 x 5-sphere straws, 100 mm disc, lift 0.05 m/s", FULL, 0.4, 0.
 
 
 def _read(fn, *args, **kw):
+    from doe_straw.errors import DoeStrawError
+
     try:
         return float(fn(*args, **kw).angle_deg)
-    except Exception:   # noqa: BLE001 - an estimator that cannot read a pile leaves a gap in the table
+    except DoeStrawError:   # an estimator that cannot read a pile leaves a gap in the table
         return float("nan")
 
 
@@ -66,8 +68,7 @@ def one(label, opts, mu_s, mu_r, slab_bin_mm) -> dict:
     wall = time.perf_counter() - t0
     c, r, _ = out.result.sphere_positions_m(out.scene.templates)
     R = out.scene.meta["base_radius_m"]
-    keep = (c[:, 2] > -0.005) & (np.hypot(c[:, 0], c[:, 1]) <= R + 0.005)   # as the test's analysis
-    c, r = c[keep], r[keep]
+    c, r = get_test("lifting-cylinder").on_disc(c, r, R)   # the spheres the test's analysis reads
     flanks = []
     for view in (0.0, 90.0):   # two perpendicular photos
         image, _ = render_side_view(c, r, view_direction_deg=view, pixel_size_m=0.25e-3, base_z_m=0.0)

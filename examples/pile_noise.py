@@ -70,9 +70,8 @@ def estimators(path: str, n_views: int) -> dict:
 
     with np.load(path) as z:
         c, r, R = z["centres_m"], z["radii_m"], float(z["base_radius_m"])
-    keep = (c[:, 2] > -0.005) & (np.hypot(c[:, 0], c[:, 1]) <= R + 0.005)  # as the test's analysis
-    c, r = c[keep], r[keep]
     test = get_test("lifting-cylinder")
+    c, r = test.on_disc(c, r, R)   # the spheres the test's analysis reads
     out = {}
     for name in ("slabs", "silhouettes", "views"):
         try:

@@ -284,8 +284,7 @@ def _image_and_positions(out):
     the sphere positions."""
     c, r, _ = out.result.sphere_positions_m(out.scene.templates)
     R = out.scene.meta["base_radius_m"]
-    keep = (c[:, 2] > -0.005) & (np.hypot(c[:, 0], c[:, 1]) <= R + 0.005)
-    c, r = c[keep], r[keep]
+    c, r = get_test("lifting-cylinder").on_disc(c, r, R)
     flanks = []
     for view in (0.0, 90.0):  # two perpendicular side views, as photographed
         image, _ = render_side_view(c, r, view_direction_deg=view, pixel_size_m=0.25e-3, base_z_m=0.0)

@@ -1489,13 +1489,13 @@ def _pile_block(w: _Writer, data: ReportData, pile: bool, log) -> str:
         from ..virtual.repose import LiftingCylinderTest
 
         R = meta["base_radius_m"]
-        keep = (c[:, 2] > -0.005) & (np.hypot(c[:, 0], c[:, 1]) <= R + 0.005)
+        c, r = LiftingCylinderTest.on_disc(c, r, R)
         # measured as the test measured it (its profile options): reproduces the stored angle
-        res = LiftingCylinderTest.measure_pile(c[keep], r[keep], R, run.get("options") or {})
+        res = LiftingCylinderTest.measure_pile(c, r, R, run.get("options") or {})
         image, img_res, img_note = None, None, ""
         try:
-            image, _ = render_side_view(c[keep], r[keep], base_z_m=0.0,
-                                        pixel_size_m=max(float(np.median(r[keep])) / 4.0, 1e-5))
+            image, _ = render_side_view(c, r, base_z_m=0.0,
+                                        pixel_size_m=max(float(np.median(r)) / 4.0, 1e-5))
             img_res = angle_from_image(image, pile="dark")
         except DoeStrawError as exc:
             image, img_res, img_note = None, None, f" The side view could not be measured: {exc}"
@@ -1512,7 +1512,7 @@ def _pile_block(w: _Writer, data: ReportData, pile: bool, log) -> str:
                 f"{'reproduces it' if abs(diff) < 1e-6 else f'differs by {diff:+.3g} deg'}.")
     params = run.get("parameters") or {}
     pp = ", ".join(f"{k} = {fmt(v, 'g6')}" for k, v in params.items() if k.startswith(data.campaign.material.particle_pair))
-    out.append(f"<p>Step <b>{_e(sd.name)}</b>, {_e(which)}, {_e(how)}; {int(keep.sum())} spheres on the base disc; "
+    out.append(f"<p>Step <b>{_e(sd.name)}</b>, {_e(which)}, {_e(how)}; {len(r)} spheres on the base disc; "
                f"parameters {_e(pp)}. Angle from the particle positions "
                f"(profiles in {len(res.directional_deg)} directions): <b>{fmt(res.angle_deg, 'g4')} deg</b>"
                + (f"; from the rendered side view measured as a photo: {fmt(img_res.angle_deg, 'g4')} deg"

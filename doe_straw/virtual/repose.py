@@ -163,6 +163,14 @@ class LiftingCylinderTest(VirtualTest):
             meta={"base_centre_xy_m": (0.0, 0.0), "base_z_m": 0.0, "base_radius_m": R},
         )
 
+    @staticmethod
+    def on_disc(centres_m, radii_m, base_radius_m: float):
+        """The spheres the analysis reads as the heap: centres above z = -5 mm (not fallen off
+        the disc) and within 5 mm of the disc's rim in plan.  Returns ``(centres, radii)``."""
+        c = np.asarray(centres_m, dtype=float)
+        keep = (c[:, 2] > -0.005) & (np.hypot(c[:, 0], c[:, 1]) <= base_radius_m + 0.005)
+        return c[keep], np.asarray(radii_m, dtype=float)[keep]
+
     @classmethod
     def measure_pile(cls, centres_m, radii_m, base_radius_m: float, opts):
         """The angle of repose of the spheres on the disc, by the test's profile options
@@ -192,10 +200,9 @@ class LiftingCylinderTest(VirtualTest):
     def analyse(self, scene, result, opts):
         c, r, _ = result.sphere_positions_m(scene.templates)
         R = scene.meta["base_radius_m"]
-        keep = (c[:, 2] > -0.005) & (np.hypot(c[:, 0], c[:, 1]) <= R + 0.005)
         n_bodies = result.n_bodies
         body_z = result.final_positions_m[:, 2]
-        res = self.measure_pile(c[keep], r[keep], R, opts)
+        res = self.measure_pile(*self.on_disc(c, r, R), R, opts)
         out = {"angle_of_repose_deg": res.angle_deg}
         # the flanks facing the four perpendicular directions, where they were measured
         for d in (0, 90, 180, 270):
