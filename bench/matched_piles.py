@@ -65,7 +65,8 @@ def _quick_pile_options() -> dict:
 
 # id -> (test, options, what the id means).  The full-size cylinder is the test's defaults (the
 # study's 100 x 65 mm tube, 1 000 five-sphere straws) but lifted at 0.05 m/s instead of 0.01: a
-# LIGGGHTS pile at 0.01 m/s takes about 15 min on this project's 2-core machine.
+# LIGGGHTS pile at 0.01 m/s takes about 15 min on this project's 2-core machine.  The 30 mm side
+# plate runs at half the default time step on both engines (see its description).
 CASES = {
     "lifting-cylinder-quick": ("lifting-cylinder", None, "the quick example's pile (600 three-sphere straws, "
                                "80 x 60 mm tube, lift 0.1 m/s)"),
@@ -73,8 +74,10 @@ CASES = {
                         "(80 x 40 mm box, lift 0.05 m/s)"),
     "lifting-cylinder-full": ("lifting-cylinder", {"lift_speed_m_s": 0.05}, "full size (1 000 five-sphere "
                               "straws, 100 x 65 mm tube), lift 0.05 m/s"),
-    "side-plate-30mm": ("side-plate", {"straw_length_mm": 30.0}, "side plate, 30 mm straw, the test's defaults "
-                        "(120 x 60 mm box, lift 0.05 m/s)"),
+    "side-plate-30mm": ("side-plate", {"straw_length_mm": 30.0, "rayleigh_fraction": 0.1},
+                        "side plate, 30 mm straw (19 spheres), the test's defaults (120 x 60 mm box, lift "
+                        "0.05 m/s) but a time step of 10 % of the Rayleigh time: at the default 20 % LIGGGHTS "
+                        "blows up on straws lying along a side wall (docs/agreement.md)"),
 }
 
 

@@ -283,6 +283,39 @@ def test_error_line_becomes_external_program_error(tmp_path):
     assert Path(err.log_path).is_file() and err.log_path in str(err)
 
 
+def _lost_atoms_error(n_bodies, spheres_left):
+    """The adapter's error for a "Lost atoms" line after one thermo line of ``n_bodies`` 5-sphere
+    straws; the line as LIGGGHTS 3.8 prints it, the remaining count twice."""
+    tpl = straw_cylinder("s", STRAW, 0.01, 0.0055)
+    bodies = [Body("s", (0.02 * k, 0.0, 0.01)) for k in range(n_bodies)]
+    deck = build_deck(_plate_scene(tpl, bodies, stages=[Stage("run", 0.05)]))
+    n = n_bodies * tpl.n_spheres
+    line = " ".join({"step": "40", "atoms": str(n)}.get(c, "0") for c in deck.thermo_columns)
+    text = (f"Step {' '.join(deck.thermo_columns[1:])}\n{line}\n"
+            f"ERROR: Lost atoms: original {spheres_left} current {spheres_left} (./src/thermo.cpp:445)\n")
+    err = LiggghtsBackend._lost_atoms(text.strip().split("\n")[-1], text, Path("log.liggghts"), deck)
+    return n, deck, err
+
+
+def test_lost_atoms_of_many_bodies_is_called_a_blow_up():
+    # 30 of 50 spheres gone at once: more than one straw's five, so not one body flying out
+    n, deck, err = _lost_atoms_error(10, 20)
+    assert isinstance(err, straw_errors.SimulationDiverged) and err.cause == "left_domain"
+    msg = str(err)
+    assert f"30 of {n} spheres left the domain box after step 40" in msg
+    assert f"by step {40 + deck.thermo_every}" in msg
+    assert "numerical blow-up" in msg and "rayleigh_fraction" in msg and "flew out" not in msg
+    assert err.step == 40 and err.time_s == pytest.approx(40 * deck.timestep_s)
+
+
+def test_lost_atoms_of_one_body_names_both_causes():
+    n, _, err = _lost_atoms_error(10, 45)
+    msg = str(err)
+    assert f"5 of {n} spheres left" in msg
+    assert "flew out of the box (enlarge the scene's domain)" in msg and "rayleigh_fraction" in msg
+    assert "numerical blow-up" not in msg
+
+
 @needs_liggghts
 def test_body_leaving_the_domain_is_simulation_diverged():
     tpl = sphere_template("ball", STRAW, 0.003)

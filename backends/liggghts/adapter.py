@@ -327,16 +327,48 @@ class LiggghtsBackend:
         (run_dir / "screen.txt").write_text(screen)
         return screen, int(proc.returncode)
 
+    @staticmethod
+    def _lost_atoms(err: str, text: str, log_path: Path, deck: InputDeck) -> SimulationDiverged:
+        """The error for LIGGGHTS' "Lost atoms": spheres crossed the (fixed) domain box.
+
+        LIGGGHTS checks the count at thermo lines, so the loss happened after the last one
+        printed.  LIGGGHTS 3.8 as packaged prints the remaining count twice ("original N current
+        N"); the count before comes from the last thermo line's ``atoms`` column.  Spheres of many
+        bodies lost at once are the mark of a numerical blow-up (contact forces growing from step
+        to step until spheres are shot out of any box), not of one body leaving a small domain.
+        """
+        thermo = reader.parse_thermo(text, len(deck.thermo_columns))
+        step = int(thermo.steps[-1]) if len(thermo.steps) else -1
+        t = step * deck.timestep_s
+        before = None
+        if len(thermo.steps) and "atoms" in deck.thermo_columns:
+            before = int(thermo.values[-1, deck.thermo_columns.index("atoms")])
+        nums = re.findall(r"\d+", err.split("current", 1)[-1])
+        left = int(nums[0]) if nums else None
+        where = f"after step {step} (t = {t:.6g} s, the last thermo line) and by step {step + deck.thermo_every}"
+        smaller = (f"For a blow-up, try a smaller time step (the test option rayleigh_fraction or "
+                   f"Scene.rayleigh_fraction; this run's step was {deck.timestep_s:.4g} s): long multi-sphere straws "
+                   f"lying along a steel wall have blown up in LIGGGHTS 3.8 at 20 % of the Rayleigh time "
+                   f"(docs/agreement.md, the 30 mm side plate)")
+        what = f"spheres left the domain box {where}"
+        hint = (f"either a body flew out of the box (enlarge the scene's domain) or the run blew up numerically, "
+                f"contact forces growing from step to step until spheres are shot out. {smaller}")
+        if before is not None and left is not None and before > left:
+            per_body = before / max(1, len(deck.bodies))
+            lost = before - left
+            what = f"{lost} of {before} spheres left the domain box {where}"
+            if lost > per_body:
+                hint = (f"more than one body's spheres (about {per_body:.0f} each) at once, the mark of a numerical "
+                        f"blow-up, in which contact forces grow from step to step until spheres are shot out. "
+                        f"{smaller}")
+        return SimulationDiverged(f"LIGGGHTS: {what}; {hint}. LIGGGHTS said {err!r}; log: {log_path}",
+                                  cause="left_domain", step=step, time_s=t)
+
     def _check_errors(self, text: str, log_path: Path, deck: InputDeck, returncode: int) -> None:
         err = reader.find_error_line(text)
         if err is not None:
             if "Lost atoms" in err:
-                thermo = reader.parse_thermo(text, len(deck.thermo_columns))
-                step = int(thermo.steps[-1]) if len(thermo.steps) else -1
-                raise SimulationDiverged(
-                    f"A body left the domain box (LIGGGHTS: {err!r}) near step {step}, t = {step * deck.timestep_s:.6g} s. "
-                    f"Enlarge the scene's domain or check the time step; log: {log_path}",
-                    cause="left_domain", step=step, time_s=step * deck.timestep_s)
+                raise self._lost_atoms(err, text, log_path, deck)
             raise ExternalProgramError(f"LIGGGHTS stopped with: {err}  (log: {log_path})", line=err,
                                        log_path=str(log_path))
         rc = returncode
