@@ -117,6 +117,8 @@ def worker(case: str, engine: str, seed: int) -> dict:
         out = get_test(test).run(backend, options=opts)   # parameters: the material's defaults
         row.update(angle_deg=float(out.indices[INDEX]),
                    se_deg=float(out.indices.get("angle_of_repose_se_deg", math.nan)))
+        if "retained_fraction" in out.indices:   # the share of straws left in the box or on the disc
+            row["retained_fraction"] = float(out.indices["retained_fraction"])
         if test == "lifting-cylinder":
             # the heap read again for its apex ratio (the indices do not carry it)
             c, r, _ = out.result.sphere_positions_m(out.scene.templates)

@@ -1,6 +1,6 @@
 """The real workload on both engines: one lifting-cylinder pile, built-in engine against LIGGGHTS.
 
-    python bench/pile.py [--rounds 3] [--size full|quick] [--lift-speed 0.05] [--threads 1] [--json]
+    python bench/pile.py [--rounds 3] [--size full|quick] [--lift-speed 0.05] [--threads 1[,2]] [--json]
 
 The settled-bed benchmark (``bench/engine.py``) times a bed at rest; a calibration's time goes
 into piles, which flow: the fill falls, the tube rises, the heap slumps and settles.  This
@@ -11,7 +11,10 @@ process), each run in its own subprocess, the two engines one after the other, f
 Per engine it reports the median over the rounds of the wall time and of the sphere-steps per
 second (spheres x time steps / wall time of the run, set-up included), the ratio of the
 medians (built-in over LIGGGHTS), each run's angle of repose and steps, and the one-minute
-load average before each run.
+load average before each run.  ``--threads 1,2`` runs the built-in engine at each thread count
+in every round (interleaved with the other engine) and reports each count's medians and the
+speed-up of the medians against the first count; each built-in run also records what its
+thread guard did (blocks per thread count, switches; ``backends.numba_engine.engine``).
 
 Sizes: ``full`` is the study's tube and fill (100 x 65 mm, 1 000 five-sphere straws, the
 test's defaults); ``quick`` the pile of ``examples/rice_straw_quick.yaml``'s mu_2 step.  The
@@ -30,7 +33,10 @@ Both are printed as median seconds per phase with their share of the run.
 
 ``--json`` prints ``{"size", "options", "rounds": [...], "numba": {...}, "liggghts": {...},
 "ratio_sphere_steps_per_s"}`` (each engine's ``median_phase_seconds`` and
-``neighbour_rebuilds`` among its keys); without LIGGGHTS on PATH its entries are null.
+``neighbour_rebuilds`` among its keys; ``numba`` and the ratio are those of the first thread
+count); without LIGGGHTS on PATH its entries are null.  With several thread counts it adds
+``"numba_by_threads": {"N": {...}}`` and ``"thread_speedup": {"N": median wall of the first
+count / median wall of N}``.
 """
 
 from __future__ import annotations
@@ -89,6 +95,7 @@ def _worker(engine: str, threads: int, options_json: str) -> None:
                       "angle_deg": float(out.indices["angle_of_repose_deg"]),
                       "phase_seconds": extra.get("phase_seconds"),
                       "neighbour_rebuilds": extra.get("neighbour_rebuilds"),
+                      "threads": threads, "thread_guard": extra.get("thread_guard"),
                       "backend_version": d.backend_version}))
 
 
@@ -139,7 +146,8 @@ def main(argv=None) -> int:
     ap.add_argument("--size", choices=("full", "quick"), default="full")
     ap.add_argument("--lift-speed", type=float, default=None, help="m/s (default: the size's)")
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--threads", type=int, default=1, help="threads of the built-in engine")
+    ap.add_argument("--threads", default="1", help="threads of the built-in engine; a comma-separated list "
+                    "(e.g. 1,2) runs each count in every round")
     ap.add_argument("--no-liggghts", action="store_true", help="built-in engine only")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--worker", nargs=3, help=argparse.SUPPRESS)
@@ -149,34 +157,49 @@ def main(argv=None) -> int:
         return 0
     if a.rounds < 1:
         ap.error(f"--rounds must be at least 1; got {a.rounds}")
+    try:
+        counts = [int(t) for t in str(a.threads).split(",") if t.strip()]
+    except ValueError:
+        counts = []
+    if not counts or min(counts) < 1:
+        ap.error(f"--threads must be positive integers separated by commas (e.g. 1 or 1,2); got {a.threads!r}")
     opts = pile_options(a.size, a.lift_speed)
-    engines = ["numba"] + ([] if a.no_liggghts or shutil.which("liggghts") is None else ["liggghts"])
+    runs = [("numba", t) for t in counts]
+    if not (a.no_liggghts or shutil.which("liggghts") is None):
+        runs.append(("liggghts", 1))
     rows = []
     for k in range(a.rounds):
-        for e in engines:
-            row = _run(e, a.threads, opts)
+        for e, t in runs:
+            row = _run(e, t, opts)
             row["round"] = k + 1
             rows.append(row)
             if not a.json:
-                print(f"round {k + 1}: {e:8s} {row['wall_s']:7.1f} s, {row['sphere_steps_per_s'] / 1e6:5.2f} M "
+                label = f"{e} {t}t" if e == "numba" else e
+                print(f"round {k + 1}: {label:10s} {row['wall_s']:7.1f} s, {row['sphere_steps_per_s'] / 1e6:5.2f} M "
                       f"sphere-steps/s, {row['steps']} steps, angle {row['angle_deg']:.2f} deg "
                       f"(load before {row['load_before']:.2f})", flush=True)
-    nb = _summary([r for r in rows if r["engine"] == "numba"])
+    by_t = {t: _summary([r for r in rows if r["engine"] == "numba" and r.get("threads", t) == t]) for t in counts}
+    nb = by_t[counts[0]]
     lg = _summary([r for r in rows if r["engine"] == "liggghts"])
     ratio = nb["median_sphere_steps_per_s"] / lg["median_sphere_steps_per_s"] if lg else None
-    doc = {"size": a.size, "options": opts, "threads": a.threads, "rounds": rows, "numba": nb, "liggghts": lg,
-           "ratio_sphere_steps_per_s": ratio}
+    doc = {"size": a.size, "options": opts, "threads": counts[0] if len(counts) == 1 else counts, "rounds": rows,
+           "numba": nb, "liggghts": lg, "ratio_sphere_steps_per_s": ratio}
+    if len(counts) > 1:
+        doc["numba_by_threads"] = {str(t): by_t[t] for t in counts}
+        doc["thread_speedup"] = {str(t): nb["median_wall_s"] / by_t[t]["median_wall_s"] for t in counts}
     if a.json:
         print(json.dumps(doc, indent=1))
         return 0
     print(f"\n{a.size} pile, options {opts}, built-in engine on {a.threads} thread(s), medians of {a.rounds} round(s)")
-    print(f"{'engine':10s} {'wall s':>8s} {'M sphere-steps/s':>17s} {'steps':>8s} {'spheres':>8s}")
-    for name, s in (("built-in", nb), ("LIGGGHTS", lg)):
+    print(f"{'engine':14s} {'wall s':>8s} {'M sphere-steps/s':>17s} {'steps':>8s} {'spheres':>8s}")
+    for name, s in [(f"built-in {t}t", by_t[t]) for t in counts] + [("LIGGGHTS", lg)]:
         if s:
-            print(f"{name:10s} {s['median_wall_s']:8.1f} {s['median_sphere_steps_per_s'] / 1e6:17.2f} "
+            print(f"{name:14s} {s['median_wall_s']:8.1f} {s['median_sphere_steps_per_s'] / 1e6:17.2f} "
                   f"{int(statistics.median(s['steps'])):8d} {s['n_spheres']:8d}")
     if ratio is not None:
-        print(f"ratio (built-in / LIGGGHTS, sphere-steps per second): {ratio:.2f}")
+        print(f"ratio (built-in {counts[0]}t / LIGGGHTS, sphere-steps per second): {ratio:.2f}")
+    for t in counts[1:]:
+        print(f"speed-up of {t} threads over {counts[0]} (median wall times): {doc['thread_speedup'][str(t)]:.2f}")
     for line in (phase_table(nb, "\nbuilt-in engine, median time per phase (compiled loop timed by the cycle "
                                  "counter; sphere_sphere and sphere_wall in CPU seconds over the work chunks)")
                  + phase_table(lg, "\nLIGGGHTS, its own breakdown (log: Pair, Neigh, Comm, Outpt, Other)")):

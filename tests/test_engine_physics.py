@@ -467,6 +467,71 @@ def test_parallel_kernels_match_serial(monkeypatch):
     assert one.kinetic_energy_j[-1] == pytest.approx(serial.kinetic_energy_j[-1], rel=1e-3)
 
 
+
+def test_thread_guard_switches_mid_run_without_changing_the_bits(monkeypatch):
+    # the guard chooses each block's thread count by the machine's load; whatever it chooses,
+    # the run must be the one-thread run bit for bit.  A guard that alternates 2, 1, 2, ...
+    # block by block shows it (the record frames cut the run into many blocks).
+    from backends.numba_engine import engine as E
+
+    class Alternating(E._ThreadGuard):
+        def threads(self, steps):
+            return self.full if self.n_blocks % 2 == 0 else 1
+
+    sc = _small_pile()
+    one = NumbaBackend(threads=1).run(sc)
+    monkeypatch.setattr(E, "_ThreadGuard", Alternating)
+    mixed = NumbaBackend(threads=2).run(sc)
+    guard = mixed.diagnostics.extra["thread_guard"]
+    assert guard["blocks"]["1"] > 0 and guard["blocks"]["2"] > 0
+    assert np.array_equal(one.positions_m, mixed.positions_m)
+    assert np.array_equal(one.quaternions, mixed.quaternions)
+    assert one.diagnostics.extra["thread_guard"] is None      # one thread: no guard
+
+
+def test_thread_guard_drops_to_one_thread_only_while_two_do_not_pay():
+    from backends.numba_engine.engine import _ThreadGuard
+
+    def drive(guard, per_step, n_blocks=80, steps=400):
+        """per_step(threads, block) -> seconds a step; returns the thread count of each block."""
+        used = []
+        for k in range(n_blocks):
+            t = guard.threads(steps)
+            guard.observe(t, per_step(t, k) * steps, steps)
+            used.append(t)
+        return used
+
+    # two threads pay (1.7x): only the probes run on one thread, ever rarer
+    g = _ThreadGuard(2)
+    used = drive(g, lambda t, k: 1e-3 if t == 1 else 1e-3 / 1.7)
+    assert g.current == 2 and g.switches == 0
+    assert 1 <= used.count(1) <= 5 and used[-30:].count(1) <= 1
+    # one slow block on two threads (a hiccup of the machine) does not make the run drop
+    g = _ThreadGuard(2)
+    drive(g, lambda t, k: 1e-3 if t == 1 else (5e-3 if k == 2 else 1e-3 / 1.7))
+    assert g.current == 2 and g.switches == 0
+    # another process takes the cores (two threads 4x slower than one): two probes in a row
+    # drop the run to one thread, and probes of two threads do not take it back
+    g = _ThreadGuard(2)
+    used = drive(g, lambda t, k: 1e-3 if t == 1 else 4e-3)
+    assert g.current == 1 and g.switches == 1
+    assert used[:3] == [2, 2, 2] and 1 in used[3:5] and used.index(1) < 8
+    assert used[10:].count(2) <= 4
+    # the other process ends at block 30: later probes take two threads back
+    g = _ThreadGuard(2)
+    drive(g, lambda t, k: 1e-3 if t == 1 else (4e-3 if k < 30 else 1e-3 / 1.7))
+    assert g.current == 2 and g.switches == 2
+    # two threads barely faster than one (within the margin): no flapping back
+    g = _ThreadGuard(2)
+    drive(g, lambda t, k: 1e-3 if t == 1 else (4e-3 if k < 10 else 1e-3 / 1.05))
+    assert g.current == 1 and g.switches == 1
+    # blocks too short to time decide nothing
+    g = _ThreadGuard(2)
+    for _ in range(20):
+        t = g.threads(8)
+        g.observe(t, 8 * (1e-3 if t == 1 else 4e-3), 8)
+    assert g.current == 2 and g.switches == 0 and g.blocks == {2: 20, 1: 0}
+
 def test_result_does_not_depend_on_record_blocks():
     # frames cut the run into njit blocks at other steps: the trajectory must not change
     straw = straw_cylinder("straw", STRAW, 0.010, 0.0055)

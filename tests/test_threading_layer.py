@@ -1,7 +1,8 @@
 """The engine's choice of numba threading layer (backends/numba_engine/__init__.py).
 
 A step makes two parallel launches, so their cost decides whether two threads pay: the engine
-asks for OpenMP with passive waits, and leaves a user's own choice alone.  Each case runs in a
+asks for OpenMP with a bounded spin before a waiting thread sleeps (passive waits after
+``GOMP_SPINCOUNT`` spins), and leaves a user's own choice alone.  Each case runs in a
 fresh interpreter, since numba fixes its layer at the process's first parallel launch.
 """
 
@@ -30,13 +31,15 @@ def f(a):
         a[i] += 1.0
 
 f(np.zeros(8))
-print(json.dumps({"layer": numba.threading_layer(), "wait": os.environ.get("OMP_WAIT_POLICY")}))
+print(json.dumps({"layer": numba.threading_layer(), "wait": os.environ.get("OMP_WAIT_POLICY"),
+                  "spin": os.environ.get("GOMP_SPINCOUNT")}))
 """
 
 
 def _probe(**env_changes) -> dict:
     env = {k: v for k, v in os.environ.items()
-           if k not in ("NUMBA_THREADING_LAYER", "NUMBA_THREADING_LAYER_PRIORITY", "OMP_WAIT_POLICY")}
+           if k not in ("NUMBA_THREADING_LAYER", "NUMBA_THREADING_LAYER_PRIORITY", "OMP_WAIT_POLICY",
+                        "GOMP_SPINCOUNT")}
     env.update(env_changes)
     p = subprocess.run([sys.executable, "-c", PROBE], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-2000:]
@@ -50,13 +53,17 @@ def _omp_available() -> bool:
     return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, timeout=300).returncode == 0
 
 
-def test_the_engine_asks_for_openmp_with_passive_waits():
+def test_the_engine_asks_for_openmp_with_a_bounded_spin():
     if not _omp_available():
         pytest.skip("numba's OpenMP threading layer cannot load here (no libgomp)")
-    assert _probe() == {"layer": "omp", "wait": "PASSIVE"}
+    from backends.numba_engine import OMP_SPIN_COUNT
+
+    assert _probe() == {"layer": "omp", "wait": "PASSIVE", "spin": str(OMP_SPIN_COUNT)}
 
 
 def test_a_users_choice_of_layer_and_wait_policy_is_kept():
-    assert _probe(NUMBA_THREADING_LAYER="workqueue") == {"layer": "workqueue", "wait": None}
+    assert _probe(NUMBA_THREADING_LAYER="workqueue") == {"layer": "workqueue", "wait": None, "spin": None}
     if _omp_available():
-        assert _probe(OMP_WAIT_POLICY="ACTIVE") == {"layer": "omp", "wait": "ACTIVE"}
+        assert _probe(OMP_WAIT_POLICY="ACTIVE") == {"layer": "omp", "wait": "ACTIVE", "spin": None}
+        assert _probe(OMP_WAIT_POLICY="PASSIVE") == {"layer": "omp", "wait": "PASSIVE", "spin": None}
+        assert _probe(GOMP_SPINCOUNT="500") == {"layer": "omp", "wait": None, "spin": "500"}

@@ -14,17 +14,26 @@ minutes; wrap runs in :func:`compile_guard` (:mod:`.compile_cache`) to announce 
 stderr and to let concurrent processes compile once between them.
 
 Threads: the package asks numba for its OpenMP threading layer first (``omp``, then ``tbb``,
-then ``workqueue``) with OpenMP's passive wait policy (``OMP_WAIT_POLICY=PASSIVE``: a thread
-that waits at a barrier sleeps instead of spinning), unless ``NUMBA_THREADING_LAYER``,
-``NUMBA_THREADING_LAYER_PRIORITY`` or ``OMP_WAIT_POLICY`` is set in the environment.  A step
-launches two parallel loops (contacts, body update), and how they reach the threads decides
-whether two threads pay: on the project's 2-core machine (numba 0.68.1, Debian's TBB) a
-quick-size pile on two threads took 64-66 s under TBB, 15.8 s under passive OpenMP and 21.5 s on
-one thread (``bench/threading_layers.py`` times the launches themselves).  Spinning OpenMP is
-faster alone (14.6 s) but collapses when the cores are oversubscribed (two such piles side by
-side: 101 s each, against 25.4 s passive).  The layer and the policy choose
-how the work is scheduled, never what is computed: the results are the same bits.  Set this
-before the process's first parallel launch; :meth:`NumbaBackend.run` reports the layer in use.
+then ``workqueue``) with a bounded spin before a waiting thread sleeps
+(``OMP_WAIT_POLICY=PASSIVE`` and ``GOMP_SPINCOUNT=10000``, about 0.1 ms by libgomp's own
+estimate of 100 000 spins a millisecond), unless ``NUMBA_THREADING_LAYER``,
+``NUMBA_THREADING_LAYER_PRIORITY``, ``OMP_WAIT_POLICY`` or ``GOMP_SPINCOUNT`` is set in the
+environment.  A step launches two parallel loops (contacts, body update), and how they reach
+the threads decides whether two threads pay.  On the project's 2-core machine (numba 0.68.1,
+Debian's TBB) a quick-size pile on two threads took 64-66 s under TBB, 15.8 s under passive
+OpenMP and 21.5 s on one thread (``bench/threading_layers.py`` times the launches
+themselves).  The full-size pile (``bench/pile.py --threads 2 --no-liggghts``, AMD EPYC, five
+interleaved rounds, 2026-12-24) took 60.9 s (median) on one thread and on two: 39.5 s with
+passive waits (1.54x), 35.6 s with 10 000 spins (1.71x), 36.1 s with 30 000 (3 rounds), 38.9 s
+with 3 000; unbounded spinning (``OMP_WAIT_POLICY=ACTIVE``, 2 rounds) 46.5 s and 100 000 spins
+46.8 s, slower than passive: the spinning thread takes from the working one.  Any spinning
+collapses when another busy process shares the cores: two quick piles side by side, each on
+two threads, took 95 s each with 10 000 spins against 24 s passive, which is why a run on
+several threads also has a guard that drops it to one thread while two do not pay
+(``engine._ThreadGuard``).  The layer, the policy and the guard choose how the work is
+scheduled, never what is computed: the results are the same bits.  Set these before the
+process's first parallel launch; :meth:`NumbaBackend.run` reports the layer in use and what the
+guard did (``diagnostics.extra["threading_layer"]``, ``["thread_guard"]``).
 """
 
 from __future__ import annotations
@@ -67,13 +76,20 @@ def _drop_stale_numba_cache() -> None:
 _drop_stale_numba_cache()
 
 
+#: libgomp spins of a thread waiting at a barrier before it sleeps (package docstring)
+OMP_SPIN_COUNT = 10_000
+
+
 def _prefer_openmp() -> None:
     """Ask numba for its OpenMP threading layer with passive waits (module docstring)."""
     if "NUMBA_THREADING_LAYER" in os.environ or "NUMBA_THREADING_LAYER_PRIORITY" in os.environ:
         return
     import numba
 
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")   # read by libgomp when numba loads it
+    if "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ:
+        # read by libgomp when numba loads it: spin about 0.1 ms at a barrier, then sleep
+        os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
+        os.environ["GOMP_SPINCOUNT"] = str(OMP_SPIN_COUNT)
     numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
 
 

@@ -312,7 +312,10 @@ class NumbaBackend:
         Numba threads (``numba.set_num_threads``); default all.  Scenes of fewer than
         ``PARALLEL_MIN_SPHERES`` (600) spheres run the serial kernels; larger ones run their
         ``PARALLEL_CHUNKS`` work chunks on these threads (one thread runs them in turn), the
-        same bits for any count.  The threading layer: :mod:`backends.numba_engine`.
+        same bits for any count.  The threading layer: :mod:`backends.numba_engine`.  On
+        several threads a guard (:class:`_ThreadGuard`) drops the run to one thread while two
+        do not pay (another busy process on the cores) and takes them back when they do;
+        ``diagnostics.extra["thread_guard"]`` says what it did.
     rolling_arm : {"com_distance", "perpendicular", "reduced_radius"}, optional
         Lever arm of the rolling torque; default: the preset's.  ``"com_distance"``: distance
         from the contact point to the body's centre of mass (EDEM, BRIEF §2);
@@ -586,6 +589,85 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
 # --------------------------------------------------------------------------------------
 
 
+class _ThreadGuard:
+    """The thread count of each block of steps of a run on several threads.
+
+    Two threads pay for a pile only while both cores are free for it.  When another busy
+    process shares them, every barrier of a step's two parallel loops waits for a thread that
+    is not scheduled: two quick piles side by side, each on two threads with OpenMP's bounded
+    spinning, took 95 s each against 24 s with passive waits (package docstring).  The guard
+    runs one block in a while on the other count (one thread while on the full count, and back)
+    and compares its time per step with the median of the last ``window`` blocks on the count in
+    use: one thread must be faster than ``drop_ratio`` times that median, the full count faster
+    by ``back_margin``, in ``votes`` probes in a row (a second probe follows ``confirm_after``
+    blocks after a first success), before the run changes count.  Probes come ``first_probe``
+    blocks into the run, then after ``probe_every`` blocks, the interval doubling up to
+    ``probe_max`` while the probes confirm the count in use.  Blocks shorter than ``min_steps``
+    are not timed.  What is computed does not depend on it: a run gives the same bits on any
+    thread count.
+    """
+
+    def __init__(self, threads: int, first_probe: int = 3, probe_every: int = 8, probe_max: int = 64,
+                 drop_ratio: float = 0.9, back_margin: float = 1.1, votes: int = 2, confirm_after: int = 2,
+                 window: int = 5, min_steps: int = 32):
+        self.full = int(threads)
+        self.current = self.full
+        self.first_probe, self.probe_every, self.probe_max = first_probe, probe_every, probe_max
+        self.drop_ratio, self.back_margin = drop_ratio, back_margin
+        self.votes_needed, self.confirm_after = votes, confirm_after
+        self.window, self.min_steps = window, min_steps
+        self.interval = probe_every
+        self.next_probe = first_probe
+        self.n_blocks = 0           # timed blocks
+        self.probing = False
+        self.votes = 0
+        self.recent: dict[int, list] = {self.full: [], 1: []}   # seconds a step, last blocks per count
+        self.blocks = {self.full: 0, 1: 0}
+        self.switches = 0
+
+    def threads(self, steps: int) -> int:
+        """The thread count of the next block, of ``steps`` steps."""
+        self.probing = (self.full > 1 and steps >= self.min_steps and self.n_blocks >= self.next_probe
+                        and len(self.recent[self.current]) >= min(3, self.window))
+        if self.probing:
+            return 1 if self.current == self.full else self.full
+        return self.current
+
+    def observe(self, threads: int, seconds: float, steps: int) -> None:
+        """Record a block: its thread count, wall time and steps."""
+        self.blocks[threads] = self.blocks.get(threads, 0) + 1
+        if steps < self.min_steps:
+            self.probing = False
+            return
+        per_step = seconds / steps
+        self.n_blocks += 1
+        if self.probing:
+            self.probing = False
+            ref = sorted(self.recent[self.current])[len(self.recent[self.current]) // 2]
+            faster = (per_step < self.drop_ratio * ref if threads == 1 else per_step * self.back_margin < ref)
+            self.votes = self.votes + 1 if faster else 0
+            if self.votes >= self.votes_needed:
+                self.current = threads
+                self.switches += 1
+                self.votes = 0
+                self.interval = self.probe_every
+                self.recent[threads] = []
+                self.next_probe = self.n_blocks + self.interval
+            elif self.votes:
+                self.next_probe = self.n_blocks + self.confirm_after
+            else:
+                self.interval = min(2 * self.interval, self.probe_max)
+                self.next_probe = self.n_blocks + self.interval
+            return
+        r = self.recent[threads]
+        r.append(per_step)
+        del r[:-self.window]
+
+    def summary(self) -> dict:
+        return {"full": self.full, "blocks": {str(k): v for k, v in sorted(self.blocks.items())},
+                "switches": self.switches, "final": self.current}
+
+
 class _Run:
     def __init__(self, scene: Scene, bodies, st: _State, backend: NumbaBackend, progress):
         self.scene, self.bodies, self.st, self.backend = scene, bodies, st, backend
@@ -600,6 +682,7 @@ class _Run:
         self._wall_meshes = None
         self._vtk_last_step = -1
         self.advance_wall_s = 0.0       # wall-clock time inside the compiled step loop
+        self.guard = None               # _ThreadGuard of a run on several threads
         self.py_s = {"recording": 0.0, "at_rest_checks": 0.0, "vtk": 0.0, "stage_setup": 0.0}
 
     # -- helpers ---------------------------------------------------------------------
@@ -768,6 +851,10 @@ class _Run:
             show = bool(getattr(sys.stderr, "isatty", lambda: False)())
         t_start = time.perf_counter()
         steps_per_call = 64
+        guard = _ThreadGuard(st.threads) if (st.par and st.threads > 1) else None
+        self.guard = guard
+        fp = st.P[2]
+        threads_now = st.threads
         for si, stage in enumerate(scene.stages):
             if si > 0:
                 t0 = time.perf_counter()
@@ -787,10 +874,18 @@ class _Run:
                     if ev is not None and ev > self.step:
                         target = min(target, ev)
                 target = min(target, self.step + steps_per_call)
+                if guard is not None:
+                    k = guard.threads(target - self.step)
+                    if k != threads_now:   # how the chunks are shared out, never what they compute
+                        numba.set_num_threads(k)
+                        fp[FP_THREADS] = k
+                        threads_now = k
                 t0 = time.perf_counter()
                 step, nreb, st.NL = advance(target - self.step, self.step, stage_step0, st.B, st.S, W, MV,
                                             st.C, st.BUF, st.NL, st.P, st.n_chunks, st.TM)
                 el = time.perf_counter() - t0
+                if guard is not None:
+                    guard.observe(threads_now, el, step - self.step)
                 self.advance_wall_s += el
                 n_done = step - self.step
                 self.step = step
@@ -838,6 +933,9 @@ class _Run:
                     at_rest = self.kinetic_energy() < 1e-9 * max(st.n_b, 1)
         if bar is not None:
             bar.close()
+        if guard is not None and threads_now != st.threads:
+            numba.set_num_threads(st.threads)
+            fp[FP_THREADS] = st.threads
         self.record_frame()
         if self.vtk is not None:
             if self._vtk_last_step != self.step:
@@ -859,6 +957,7 @@ class _Run:
             simulated_time_s=self.step * self.dt, wall_time_s=0.0, timestep_s=self.dt, at_rest=bool(at_rest),
             stage_end_s=stage_end_s, n_bodies=st.n_b, n_spheres=st.n_s,
             extra={"threads": st.threads, "parallel_kernels": st.par, "threading_layer": _threading_layer(),
+                   "thread_guard": self.guard.summary() if self.guard is not None else None,
                    "neighbour_rebuilds": self.n_rebuilds,
                    "skin_m": float(st.P[2][FP_SKIN]), "rolling_arm": self.backend.rolling_arm,
                    "clamp_normal_force": self.backend.clamp_normal_force, "kernel_version": KERNEL_VERSION,
