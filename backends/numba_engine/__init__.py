@@ -26,7 +26,9 @@ themselves).  The full-size pile (``bench/pile.py --threads 2 --no-liggghts``, A
 interleaved rounds, 2026-12-24) took 60.9 s (median) on one thread and on two: 39.5 s with
 passive waits (1.54x), 35.6 s with 10 000 spins (1.71x), 36.1 s with 30 000 (3 rounds), 38.9 s
 with 3 000; unbounded spinning (``OMP_WAIT_POLICY=ACTIVE``, 2 rounds) 46.5 s and 100 000 spins
-46.8 s, slower than passive: the spinning thread takes from the working one.  Any spinning
+46.8 s, slower than passive (likely the spinning thread taking from the working one).  Three
+later rounds the same day gave 1.51x with the spin and the guard and 1.57x passive: the host
+varies by the hour more than the settings do (README "Two threads on one pile").  Any spinning
 collapses when another busy process shares the cores: two quick piles side by side, each on
 two threads, took 95 s each with 10 000 spins against 24 s passive, which is why a run on
 several threads also has a guard that drops it to one thread while two do not pay
