@@ -467,7 +467,6 @@ def test_parallel_kernels_match_serial(monkeypatch):
     assert one.kinetic_energy_j[-1] == pytest.approx(serial.kinetic_energy_j[-1], rel=1e-3)
 
 
-
 def test_thread_guard_switches_mid_run_without_changing_the_bits(monkeypatch):
     # the guard chooses each block's thread count by the machine's load; whatever it chooses,
     # the run must be the one-thread run bit for bit.  A guard that alternates 2, 1, 2, ...
@@ -531,6 +530,7 @@ def test_thread_guard_drops_to_one_thread_only_while_two_do_not_pay():
         t = g.threads(8)
         g.observe(t, 8 * (1e-3 if t == 1 else 4e-3), 8)
     assert g.current == 2 and g.switches == 0 and g.blocks == {2: 20, 1: 0}
+
 
 def test_result_does_not_depend_on_record_blocks():
     # frames cut the run into njit blocks at other steps: the trajectory must not change

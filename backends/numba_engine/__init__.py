@@ -83,7 +83,8 @@ OMP_SPIN_COUNT = 10_000
 
 
 def _prefer_openmp() -> None:
-    """Ask numba for its OpenMP threading layer with passive waits (module docstring)."""
+    """Ask numba for its OpenMP threading layer with a bounded spin before a waiting thread
+    sleeps (module docstring)."""
     if "NUMBA_THREADING_LAYER" in os.environ or "NUMBA_THREADING_LAYER_PRIORITY" in os.environ:
         return
     import numba

@@ -612,7 +612,7 @@ class _ThreadGuard:
                  window: int = 5, min_steps: int = 32):
         self.full = int(threads)
         self.current = self.full
-        self.first_probe, self.probe_every, self.probe_max = first_probe, probe_every, probe_max
+        self.probe_every, self.probe_max = probe_every, probe_max
         self.drop_ratio, self.back_margin = drop_ratio, back_margin
         self.votes_needed, self.confirm_after = votes, confirm_after
         self.window, self.min_steps = window, min_steps
