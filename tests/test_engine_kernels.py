@@ -148,6 +148,9 @@ def test_world_inverse_inertia_gives_the_angular_velocity_of_the_frame_rotations
 
 
 def _mesh_contacts(verts, tris, centre, r):
+    """The contacts of one sphere with a mesh, with no face hint; the same call with each
+    triangle as the hint (and with the hint the first call left) must give the same contacts
+    bit for bit, ties over shared edges and vertices included."""
     verts = np.asarray(verts, float)
     tris = np.asarray(tris, np.int64)
     s_pos = np.array([centre], float)
@@ -156,17 +159,23 @@ def _mesh_contacts(verts, tris, centre, r):
     z3 = np.zeros((1, 3))
     m_start = np.array([0, len(tris)], np.int64)
     m_tri = np.arange(len(tris), dtype=np.int64)
-    c_wall = np.zeros((1, MAXC), np.int64)
-    c_n = np.zeros((1, MAXC, 3)); c_d = np.zeros((1, MAXC)); c_p = np.zeros((1, MAXC, 3))
-    c_face = np.zeros((1, MAXC), np.bool_)
-    c_cnt = np.zeros(1, np.int64)
     tri_wall = np.zeros(len(tris), np.int64)
     tri_n, tri_plane = triangle_planes(verts, tris, tri_wall)
-    detect_wall_contacts(0, 1, s_pos, s_rad, w_kind, z3, z3, np.zeros(1), np.zeros(1), verts, tris,
-                         tri_wall, tri_n, tri_plane, m_start, m_tri, np.zeros(0, np.int64), c_wall, c_n, c_d, c_p, c_face,
-                         c_cnt)
-    n = c_cnt[0]
-    return n, c_n[0, :n], c_d[0, :n]
+
+    def run(hint):
+        c = (np.zeros((1, MAXC), np.int64), np.zeros((1, MAXC, 3)), np.zeros((1, MAXC)), np.zeros((1, MAXC, 3)),
+             np.zeros((1, MAXC), np.bool_), np.zeros(1, np.int64), np.array([hint], np.int64))
+        detect_wall_contacts(0, 1, s_pos, s_rad, w_kind, z3, z3, np.zeros(1), np.zeros(1), verts, tris,
+                             tri_wall, tri_n, tri_plane, m_start, m_tri, np.zeros(0, np.int64), *c)
+        n = int(c[5][0])
+        return n, [a[0, :n] for a in c[:5]], int(c[6][0])
+
+    n, got, left = run(-1)
+    assert (left >= 0) == bool(got[4].any())  # the hint left: the first face contact's triangle
+    for hint in [left] + list(range(len(tris))):
+        n2, got2, _ = run(hint)
+        assert n2 == n and all(np.array_equal(a, b) for a, b in zip(got, got2)), hint
+    return n, got[1], got[2]
 
 
 # a flat square of 8 triangles around a centre vertex (0, 0, 0)

@@ -134,3 +134,68 @@ def test_wall_candidates_are_the_brute_force_candidates(mesh):
     got = [m_tri[m_start[i]:m_start[i + 1]].tolist() for i in range(pos.shape[0])]
     assert got == ref
     assert sum(len(r) for r in ref) > 300
+
+
+def test_cylinder_candidates_are_the_brute_force_candidates():
+    # a tube primitive (axis z, radius 20 mm, 30 mm long): spheres inside and outside it, half of
+    # them within 1e-6 of their reach from the surface, where the build's test of the distance
+    # from the axis must not drop one that the closest point keeps
+    rng = np.random.default_rng(11)
+    r0, skin = 2.75e-3, 1.65e-3
+    base, axis, big_r, length = np.zeros(3), np.array([0.0, 0.0, 1.0]), 0.02, 0.03
+    n = 2000
+    rad = rng.uniform(0.9, 1.1, n) * r0
+    reach = rad + skin
+    phi = rng.uniform(0.0, 2 * np.pi, n)
+    z = rng.uniform(-0.005, 0.035, n)
+    side = np.where(rng.random(n) < 0.5, -1.0, 1.0)
+    off = np.where(np.arange(n) % 2 == 1, reach * (1.0 + rng.uniform(-1e-6, 1e-6, n)), rng.uniform(0.0, 2.0, n) * reach)
+    rho = np.maximum(big_r + side * off, 1e-4)
+    pos = np.column_stack([rho * np.cos(phi), rho * np.sin(phi), z])
+    lo, cell, nx, ny, nz, cs, items = _grid(pos, rad, skin)
+    w_kind = np.array([1], np.int64)
+    w_p = base[None, :].copy()
+    w_n = axis[None, :].copy()
+    m_start, m_tri = N.build_wall_candidates(pos, rad, skin, w_kind, w_p, w_n, np.array([big_r]), np.array([length]),
+                                             np.zeros(1, np.bool_), np.zeros((0, 3)), np.zeros((0, 3), np.int64),
+                                             np.zeros((0, 3)), lo, cell, nx, ny, nz, cs, items)
+    got = [m_tri[m_start[i]:m_start[i + 1]].tolist() for i in range(n)]
+    ref = []
+    for i in range(n):
+        qx, qy, qz, ok = K.closest_point_cylinder(*pos[i], *base, *axis, big_r, length)
+        d2 = (pos[i, 0] - qx) ** 2 + (pos[i, 1] - qy) ** 2 + (pos[i, 2] - qz) ** 2
+        ref.append([-1] if ok and d2 < reach[i] * reach[i] else [])
+    assert got == ref
+    assert 300 < sum(len(r) for r in ref) < n - 300  # both kinds, many at the reach
+
+
+@pytest.mark.parametrize("frac", [0.0, 0.05, 0.2, 0.49])
+def test_near_pairs_hold_every_pair_that_can_touch(frac):
+    # pairs listed at the build, spheres then moved by up to ds = frac * skin (the rebuild comes
+    # at skin / 2): every pair touching after the move is among the near pairs, which the
+    # force loop's first pass visits in place of the whole list
+    pos, rad, body, b_first, skin = _bodies(3)
+    g = _grid(pos, rad, skin)
+    pi, pj, key, seg = N.build_pairs_ser(pos, rad, body, b_first, skin, *g, 16)
+    gap = N.pair_gaps(pi, pj, pos, rad)
+    assert gap.max() < skin
+    rng = np.random.default_rng(5)
+    ds = frac * skin
+    step = rng.normal(size=pos.shape)
+    step *= (ds * rng.random(pos.shape[0]) ** 0.25 / np.linalg.norm(step, axis=1))[:, None]
+    moved = pos + step
+    d = np.linalg.norm(moved[pi] - moved[pj], axis=1)
+    touching = np.nonzero(d < rad[pi] + rad[pj])[0]
+    assert touching.size > 20
+    flag = np.zeros(pi.size, np.uint8)
+    flag[::37] = 1  # pairs with a history to clear are visited whatever their gap
+    thr = N.near_threshold(ds, skin)
+    assert thr > 2 * ds
+    near = np.empty(pi.size, np.int32)
+    n = N.fill_near(gap, flag, thr, near)
+    listed = set(near[:n].tolist())
+    assert set(touching.tolist()) <= listed and set(np.nonzero(flag)[0].tolist()) <= listed
+    assert np.all(np.diff(near[:n]) > 0) and np.all(near[n:] == pi.size)  # in list order, then the end
+    assert n == int(np.count_nonzero((gap < thr) | (flag != 0)))
+    if frac < 0.2:
+        assert n < 0.7 * pi.size  # the point of it: most listed pairs are skipped early on

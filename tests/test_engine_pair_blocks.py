@@ -132,7 +132,8 @@ def test_blocked_pair_loop_equals_one_contact_at_a_time(seed, mode, clamp):
     flag = d["flag"].copy()
     touch = np.empty(d["key"].size, np.int32)
     err = np.zeros(3, np.int64)
-    F._pair_chunk(0, 0, d["seg"].size - 1, d["seg"], d["p_i"], d["p_j"], d["key"], h, touch, flag,
+    near = np.arange(d["key"].size, dtype=np.int32)  # every listed pair visited
+    F._pair_chunk(0, 0, d["seg"].size - 1, d["seg"], d["p_i"], d["p_j"], d["key"], h, touch, flag, near,
                   d["pos"], d["rad"], d["mat"], d["body"], d["b_pos"], d["b_vel"], d["b_w"], d["b_mass"],
                   d["tab"], np.array([mode, int(clamp), 0, 1, 0], np.int64),  # the edem preset's codes
                   np.array([dt, maxov]), buf_f, buf_t, buf_m, np.zeros((1, n_b, 3)), np.zeros((n_b, 3)), err)

@@ -33,7 +33,7 @@ def test_the_phases_of_the_compiled_loop_add_up_to_its_time(pile_phases):
         pytest.skip("this processor has no cycle counter readable by LLVM (llvm.readcyclecounter returned 0)")
     loop = ph["compiled_loop"]
     assert loop > 0
-    inner = (ph["wall_motion"] + ph["neighbour_rebuild"] + ph["chunk_rebalance"] + ph["contacts"]
+    inner = (ph["wall_motion"] + ph["neighbour_rebuild"] + ph["chunk_rebalance"] + ph["near_pairs"] + ph["contacts"]
              + ph["body_update"] + ph["other_compiled"])
     # the conversion uses this run's own ticks-to-seconds ratio, so the parts sum to the loop
     assert inner == pytest.approx(loop, rel=1e-3)

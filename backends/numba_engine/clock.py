@@ -17,7 +17,7 @@ from numba.core import cgutils
 from numba.core.extending import intrinsic
 
 __all__ = ["cycles", "TM_PAIRS", "TM_WALLS", "TM_WALLS_UPDATE", "TM_REBUILD", "TM_REBALANCE", "TM_FORCES",
-           "TM_REACTIONS", "TM_BODIES", "TM_ADVANCE", "TM_COLUMNS", "PHASE_NAMES"]
+           "TM_REACTIONS", "TM_BODIES", "TM_ADVANCE", "TM_NEAR", "TM_COLUMNS", "PHASE_NAMES"]
 
 # columns of the engine's timer array ``TM`` (uint64, one row per work chunk and a last row for
 # the whole step): rows 0..n-1 hold each chunk's contact passes, the last row the step's phases
@@ -30,10 +30,11 @@ TM_FORCES = 5         # the whole contact launch (the chunks' passes plus the pa
 TM_REACTIONS = 6      # summing the wall reactions of the chunks
 TM_BODIES = 7         # the body update: forces and torques gathered, kicks, drifts, sphere positions
 TM_ADVANCE = 8        # everything inside the compiled step loop
-TM_COLUMNS = 9
+TM_NEAR = 9           # refreshing the list of listed pairs near enough to touch (neighbours.fill_near)
+TM_COLUMNS = 10
 PHASE_NAMES = {TM_PAIRS: "sphere_sphere", TM_WALLS: "sphere_wall", TM_WALLS_UPDATE: "wall_motion",
                TM_REBUILD: "neighbour_rebuild", TM_REBALANCE: "chunk_rebalance", TM_REACTIONS: "wall_reactions",
-               TM_BODIES: "body_update"}
+               TM_BODIES: "body_update", TM_NEAR: "near_pairs"}
 
 
 @intrinsic

@@ -68,14 +68,14 @@ from straw_errors import SceneError, SimulationDiverged
 from .. import detmath
 from ..result import RunDiagnostics, RunResult, quaternion_to_matrix
 from ..scene import CylinderWall, MeshWall, PlaneWall, RectangleWall, Scene
-from .clock import (PHASE_NAMES, TM_ADVANCE, TM_BODIES, TM_COLUMNS, TM_FORCES, TM_REACTIONS, TM_REBALANCE,
-                    TM_REBUILD, TM_WALLS_UPDATE, cycles)
+from .clock import (PHASE_NAMES, TM_ADVANCE, TM_BODIES, TM_COLUMNS, TM_FORCES, TM_NEAR, TM_REACTIONS,
+                    TM_REBALANCE, TM_REBUILD, TM_WALLS_UPDATE, cycles)
 from .forces import MAXC, contact_forces_par, contact_forces_ser, triangle_planes
 from .integrate import bodies_par, bodies_ser, update_walls, wall_pose
 from .kernels import beta_from_restitution, effective_moduli
 from . import presets
 from .neighbours import (bin_spheres, build_pairs_par, build_pairs_ser, build_wall_candidates, chunk_bounds,
-                         grid_setup, segment_work, transfer_history)
+                         fill_near, grid_setup, near_threshold, pair_gaps, segment_work, transfer_history)
 
 KERNEL_VERSION = "3"
 """Bumped whenever the engine's results change (physics, arithmetic, packing, chunking), so that a
@@ -93,7 +93,8 @@ FP_DOM_LO, FP_DOM_HI = 5, 8
 FP_PREDICT = 12  # 1.0: contact velocities predicted at the end of the step; 0.0: mid-step (LIGGGHTS)
 FP_COUPLES = 13  # 1.0: edem-rvd's rolling couples (buf_r) are applied, limited, in the kick
 FP_THREADS = 14  # threads of the run (numba.set_num_threads): chooses how, never what, is computed
-N_FP = 15
+FP_NEAR = 15     # gap threshold of the pairs the force loop visits (neighbours.fill_near)
+N_FP = 16
 
 
 # --------------------------------------------------------------------------------------
@@ -107,7 +108,7 @@ def _rebuild(S, W, NL, b_first, n_chunks, fp):
     s_body, s_loc, s_rad, s_mat, s_pos, s_ref = S
     w_kind, w_p, w_n, w_r, w_len = W[0], W[4], W[5], W[6], W[7]
     verts, verts_ref, tris, w_tr, brute, tr_ref = W[10], W[11], W[12], W[17], W[23], W[24]
-    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk, p_touch, p_flag = NL
+    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk, p_touch, p_flag, p_gap, p_near = NL
     skin = fp[FP_SKIN]
     rmax = 0.0
     rmin = 1e300
@@ -127,20 +128,18 @@ def _rebuild(S, W, NL, b_first, n_chunks, fp):
     else:
         pi, pj, key, seg = build_pairs_ser(s_pos, s_rad, s_body, b_first, skin, lo, cell, nx, ny, nz, cs, items,
                                           p_i.shape[0] + p_i.shape[0] // 4 + 64)
-    h = transfer_history(p_key, p_i, p_j, p_h, key, pi, pj)
+    h, flag = transfer_history(p_key, p_i, p_j, p_h, key, pi, pj)
     pch = chunk_bounds(segment_work(seg, pi, pj, s_pos, s_rad), n_chunks) if n_chunks > 1 else chunk_bounds(seg, 1)
     ms, mt = build_wall_candidates(s_pos, s_rad, skin, w_kind, w_p, w_n, w_r, w_len, brute, verts, tris, W[21],
                                    lo, cell, nx, ny, nz, cs, items)
     s_ref[:, :] = s_pos
     verts_ref[:, :] = verts
     tr_ref[:, :] = w_tr
-    flag = np.zeros(pi.shape[0], np.uint8)  # 1 where a history was carried over (see forces pass 1)
-    for k in range(pi.shape[0]):
-        for col in range(h.shape[1]):
-            if h[k, col] != 0.0:
-                flag[k] = 1
-                break
-    return (pi, pj, key, h, seg, pch, ms, mt, b_chunk, np.empty(pi.shape[0], np.int32), flag)
+    gap = pair_gaps(pi, pj, s_pos, s_rad)
+    near = np.empty(pi.shape[0], np.int32)
+    fp[FP_NEAR] = near_threshold(0.0, skin)
+    fill_near(gap, flag, fp[FP_NEAR], near)
+    return (pi, pj, key, h, seg, pch, ms, mt, b_chunk, np.empty(pi.shape[0], np.int32), flag, gap, near)
 
 
 @njit(cache=True)
@@ -153,24 +152,24 @@ def _forces(B, S, W, MV, C, BUF, NL, P, TM):
     (w_kind, w_mat, w_p0, w_n0, w_p, w_n, w_r, w_len, w_vfirst, verts0, verts, verts_ref, tris, tri_wall,
      moving, w_active, w_rot, w_tr, w_r0, w_t0, tmp, tri_n, tri_plane, brute, tr_ref) = W
     mv_kind, mv_vel, mv_apt, mv_axis, mv_omega, mv_rate, mv_t, mv_list = MV
-    sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist = C
+    sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, c_hint, wcount, b_whist = C
     buf_f, buf_t, buf_m, buf_w, wall_f, buf_r = BUF
-    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk, p_touch, p_flag = NL
+    p_i, p_j, p_key, p_h, p_seg, p_chunk, m_start, m_tri, b_chunk, p_touch, p_flag, p_gap, p_near = NL
     pair_tab, ip, fp, err = P
     has_walls = w_kind.shape[0] > 0
     if p_chunk.shape[0] > 2:
-        contact_forces_par(p_chunk, p_seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
+        contact_forces_par(p_chunk, p_seg, p_i, p_j, p_key, p_h, p_touch, p_flag, p_near, s_pos, s_rad, s_mat, s_body,
                            b_pos, b_vp, b_wp, b_mass, has_walls, b_chunk, b_first,
                            w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                            mv_vel, mv_omega, mv_apt, w_active,
-                           sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
+                           sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, c_hint, wcount, b_whist,
                            pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, TM)
     else:
-        contact_forces_ser(p_chunk, p_seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
+        contact_forces_ser(p_chunk, p_seg, p_i, p_j, p_key, p_h, p_touch, p_flag, p_near, s_pos, s_rad, s_mat, s_body,
                            b_pos, b_vp, b_wp, b_mass, has_walls, b_chunk, b_first,
                            w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                            mv_vel, mv_omega, mv_apt, w_active,
-                           sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
+                           sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, c_hint, wcount, b_whist,
                            pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, TM)
     t0 = cycles()
     for w in range(wall_f.shape[0]):
@@ -255,14 +254,22 @@ def advance(n_steps, step, stage_step0, B, S, W, MV, C, BUF, NL, P, n_chunks, TM
             n_rebuilds += 1
             t2 = cycles()
             TM[g, TM_REBUILD] += t2 - t1
-        elif n_chunks > 1 and step % 128 == 0:
-            # contacts form and break between rebuilds: rebalance the pair chunks
-            pch = chunk_bounds(segment_work(NL[4], NL[0], NL[1], S[4], S[2]), n_chunks)
-            NL = (NL[0], NL[1], NL[2], NL[3], NL[4], pch, NL[6], NL[7], NL[8], NL[9], NL[10])
-            t2 = cycles()
-            TM[g, TM_REBALANCE] += t2 - t1
         else:
-            t2 = t1
+            if n_chunks > 1 and step % 128 == 0:
+                # contacts form and break between rebuilds: rebalance the pair chunks
+                pch = chunk_bounds(segment_work(NL[4], NL[0], NL[1], S[4], S[2]), n_chunks)
+                NL = (NL[0], NL[1], NL[2], NL[3], NL[4], pch, NL[6], NL[7], NL[8], NL[9], NL[10], NL[11], NL[12])
+                t2 = cycles()
+                TM[g, TM_REBALANCE] += t2 - t1
+            else:
+                t2 = t1
+            if near_threshold(ds, skin) > fp[FP_NEAR]:
+                # the spheres have moved far enough for pairs beyond the threshold to touch
+                fp[FP_NEAR] = near_threshold(ds, skin)
+                fill_near(NL[11], NL[10], fp[FP_NEAR], NL[12])
+                t3 = cycles()
+                TM[g, TM_NEAR] += t3 - t2
+                t2 = t3
         _forces(B, S, W, MV, C, BUF, NL, P, TM)
         t3 = cycles()
         TM[g, TM_FORCES] += t3 - t2
@@ -544,7 +551,8 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
     st.C = (np.full((n_s, MAXC), -1, np.int64), np.zeros((n_s, MAXC, 3)), np.zeros((n_s, MAXC, n_hist)),
             np.zeros((n_s, MAXC), np.int64), np.zeros((n_s, MAXC, 3)), np.zeros((n_s, MAXC)),
             np.zeros((n_s, MAXC, 3)), np.zeros((n_s, MAXC), np.bool_), np.zeros((n_s, MAXC), np.int64),
-            np.zeros(n_s, np.int64), np.zeros((n_chunks, max(n_w, 1)), np.int64), np.zeros(n_b, np.uint8))
+            np.zeros(n_s, np.int64), np.full(n_s, -1, np.int64), np.zeros((n_chunks, max(n_w, 1)), np.int64),
+            np.zeros(n_b, np.uint8))
     if n_chunks == 1:  # serial: the force buffers are the body force arrays themselves
         bufs = (b_f.reshape(1, n_b, 3), b_t.reshape(1, n_b, 3), b_m.reshape(1, n_b))
         buf_r = b_r.reshape(1, n_b, 3)
@@ -557,7 +565,8 @@ def _pack(scene: Scene, bodies, backend: NumbaBackend, threads: int) -> _State:
     z = np.zeros(0, np.int64)
     z32 = np.zeros(0, np.int32)  # sphere indices of the pair list (less memory traffic per step)
     st.NL = (z32, z32.copy(), z.copy(), np.zeros((0, n_hist)), np.zeros(1, np.int64), np.zeros(n_chunks + 1, np.int64),
-             np.zeros(n_s + 1, np.int64), z.copy(), b_chunk, z32.copy(), np.zeros(0, np.uint8))
+             np.zeros(n_s + 1, np.int64), z.copy(), b_chunk, z32.copy(), np.zeros(0, np.uint8), np.zeros(0),
+             z32.copy())
     rmin = float(s_rad.min()) if n_s else 1.0
     fp = np.zeros(N_FP)
     fp[FP_DT] = scene.resolved_timestep_s()
@@ -705,7 +714,8 @@ class _Run:
             v = float(tm[:g, col].sum()) if col < TM_WALLS_UPDATE else float(tm[g, col])
             out[name] = round(v * sec, 6)
         out["contacts"] = round(float(tm[g, TM_FORCES]) * sec, 6)
-        inner = sum(float(tm[g, c]) for c in (TM_WALLS_UPDATE, TM_REBUILD, TM_REBALANCE, TM_FORCES, TM_BODIES))
+        inner = sum(float(tm[g, c]) for c in (TM_WALLS_UPDATE, TM_REBUILD, TM_REBALANCE, TM_NEAR, TM_FORCES,
+                                               TM_BODIES))
         out["other_compiled"] = round(max(ticks - inner, 0.0) * sec, 6)
         return out
 

@@ -150,14 +150,21 @@ _UBLOCK = np.uint64(PAIR_BLOCK)
 
 
 @njit(cache=True, error_model="numpy")
-def _touching_pairs(k_lo, k_hi, p_i, p_j, p_h, p_touch, p_flag, s_pos, s_rad):
+def _touching_pairs(k_lo, k_hi, p_i, p_j, p_h, p_touch, p_flag, p_near, s_pos, s_rad):
     """Pass 1: the touching pairs of list positions k_lo..k_hi-1 (in list order) go to
     ``p_touch[k_lo:]``; the histories of the others are cleared.  Returns the end of the
-    touching entries.  ``p_flag[k]`` is 0 only where the history is zero (set for the pairs
-    touching at the last step, and at a rebuild for the histories carried over), so a pair that
-    does not touch costs the read of one byte, not of its history."""
+    touching entries.  Only the positions in ``p_near`` are visited: the pairs near enough to
+    touch since the last build and those with a history (:func:`.neighbours.fill_near`; its
+    tail holds the list length, past any k_hi).  ``p_flag[k]`` is 0 only where the history is
+    zero (set for the pairs touching at the last step, and at a rebuild for the histories
+    carried over), so a pair that does not touch costs the read of one byte, not of its
+    history."""
     n_t = k_lo
-    for k in range(k_lo, k_hi):
+    a = np.uint64(np.searchsorted(p_near, np.int64(k_lo)))
+    a_hi = np.uint64(np.searchsorted(p_near, np.int64(k_hi)))
+    while a < a_hi:
+        k = np.uint64(p_near[a])
+        a += _U1
         i = np.uint64(p_i[k]); j = np.uint64(p_j[k])
         dx = s_pos[i, 0] - s_pos[j, 0]; dy = s_pos[i, 1] - s_pos[j, 1]; dz = s_pos[i, 2] - s_pos[j, 2]
         rs = s_rad[i] + s_rad[j]
@@ -287,7 +294,7 @@ def _block(c, n, wk, wi, maxov, dt, clamp, mode, law, tang, p_h, buf_f, buf_t, b
 
 
 @njit(cache=True, error_model="numpy")
-def _pair_chunk(c, seg_lo, seg_hi, seg, p_i, p_j, p_key, p_h, p_touch, p_flag,
+def _pair_chunk(c, seg_lo, seg_hi, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, p_near,
                 s_pos, s_rad, s_mat, s_body, b_pos, b_vel, b_w, b_mass,
                 pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, err):
     """Sphere-sphere contacts of the body-pair segments seg_lo..seg_hi-1 into buffer c.
@@ -307,7 +314,7 @@ def _pair_chunk(c, seg_lo, seg_hi, seg, p_i, p_j, p_key, p_h, p_touch, p_flag,
     share = ip[IP_SHARE] != 0
     tang = ip[IP_TANG]
     k_lo = np.uint64(seg[seg_lo])
-    n_t = _touching_pairs(k_lo, np.uint64(seg[seg_hi]), p_i, p_j, p_h, p_touch, p_flag, s_pos, s_rad)
+    n_t = _touching_pairs(k_lo, np.uint64(seg[seg_hi]), p_i, p_j, p_h, p_touch, p_flag, p_near, s_pos, s_rad)
     wk = np.empty(_W_SIZE)
     wi = np.empty((3, PAIR_BLOCK), np.uint64)
     q = np.uint64(0)
@@ -420,10 +427,18 @@ def _add_contact(s, n_c, w, nx, ny, nz, delta, px, py, pz, c_wall, c_n, c_d, c_p
 
 @njit(cache=True, error_model="numpy")
 def detect_wall_contacts(lo, hi, s_pos, s_rad, w_kind, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n,
-                         tri_plane, m_start, m_tri, mv_list, c_wall, c_n, c_d, c_p, c_face, c_cnt):
+                         tri_plane, m_start, m_tri, mv_list, c_wall, c_n, c_d, c_p, c_face, c_cnt, c_hint):
     """All wall contacts of spheres lo..hi-1 (deduplicated); their number goes to ``c_cnt[s]``.
 
     Contact points are the middle of the overlap, ``centre - n (r - delta / 2)``.
+
+    ``c_hint[s]`` is the triangle of sphere s's first face contact at the last step (-1: none).
+    A sphere resting on a mesh usually still touches that face, and then no other triangle of
+    its plane can add a contact: a face contact there would be the same contact (the centre
+    projects into one face only), an edge or vertex contact lies in the plane and is dropped.
+    So when the hinted triangle is a candidate and still holds a face contact, the other
+    triangles of its plane are skipped, as those coplanar with a face contact already found
+    are; the contacts and their order are those of the full pass.
     """
     n_mv = mv_list.shape[0]
     n_tri = tris.shape[0]
@@ -482,8 +497,28 @@ def detect_wall_contacts(lo, hi, s_pos, s_rad, w_kind, w_p, w_n, w_r, w_len, ver
         n_face = n_c
         n_ev = 0
         n_pl = 0
+        th = c_hint[s]
+        hp = np.int64(-1)  # the hinted face's plane, when it still holds a face contact
+        if th >= 0:
+            listed = False
+            for q in range(qt, q1):
+                if m_tri[q] == th:
+                    listed = True
+                    break
+            if listed:
+                a = tris[th, 0]; b = tris[th, 1]; cc = tris[th, 2]
+                qx, qy, qz, reg = closest_point_triangle(
+                    x, y, z, verts[a, 0], verts[a, 1], verts[a, 2], verts[b, 0], verts[b, 1], verts[b, 2],
+                    verts[cc, 0], verts[cc, 1], verts[cc, 2])
+                dx = x - qx; dy = y - qy; dz = z - qz
+                d2 = dx * dx + dy * dy + dz * dz
+                if reg == 0 and 0.0 < d2 < r * r:
+                    hp = tri_plane[th]
+        first_face = -1
         for q in range(qt, q1):
             t = m_tri[q]
+            if hp != -1 and tri_plane[t] == hp and t != th:
+                continue
             a = tris[t, 0]; b = tris[t, 1]; cc = tris[t, 2]
             # no contact with a triangle whose plane is r or more away; and none to add from one
             # coplanar with a face contact already found (a face contact there merges with it, an
@@ -520,6 +555,8 @@ def detect_wall_contacts(lo, hi, s_pos, s_rad, w_kind, w_p, w_n, w_r, w_len, ver
             if n_new > n_c:
                 c_face[s, n_c] = True
             n_c = n_new
+            if first_face < 0:
+                first_face = t
             if n_pl < MAXC:
                 face_pl[n_pl] = pid
                 n_pl += 1
@@ -548,6 +585,7 @@ def detect_wall_contacts(lo, hi, s_pos, s_rad, w_kind, w_p, w_n, w_r, w_len, ver
                 c_face[s, n_c] = False
             n_c = n_new
         c_cnt[s] = n_c
+        c_hint[s] = first_face
 
 
 @njit(cache=True, error_model="numpy")
@@ -598,7 +636,7 @@ def _wall_scatter_block(c, n, wk, wi, mode, law, dt, sl_h, buf_f, buf_t, buf_m, 
 def _wall_chunk(c, b_lo, b_hi, b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, b_mass,
                 w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                 mv_vel, mv_omega, mv_apt, w_active,
-                sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
+                sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, c_hint, wcount, b_whist,
                 pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err):
     """Sphere-wall contacts of the bodies b_lo..b_hi-1 into buffer c.
 
@@ -618,7 +656,8 @@ def _wall_chunk(c, b_lo, b_hi, b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, 
     tang = ip[IP_TANG]
     n_hist = sl_h.shape[2]
     detect_wall_contacts(b_first[b_lo], b_first[b_hi], s_pos, s_rad, w_kind, w_p, w_n, w_r, w_len, verts, tris,
-                         tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list, c_wall, c_n, c_d, c_p, c_face, c_cnt)
+                         tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list, c_wall, c_n, c_d, c_p, c_face, c_cnt,
+                         c_hint)
     wk = np.empty(_W_SIZE)
     wi = np.empty((4, PAIR_BLOCK), np.uint64)
     q = np.uint64(0)
@@ -726,16 +765,16 @@ def _wall_chunk(c, b_lo, b_hi, b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, 
 
 
 @njit(cache=True, error_model="numpy")
-def _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
+def _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, p_near, s_pos, s_rad, s_mat, s_body,
                    b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
                    w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                    mv_vel, mv_omega, mv_apt, w_active,
-                   sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
+                   sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, c_hint, wcount, b_whist,
                    pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, tm):
     """Chunk c's sphere-sphere then sphere-wall contacts; their cycle counts go to
     ``tm[c, TM_PAIRS]`` and ``tm[c, TM_WALLS]`` (a row per chunk: no two threads share one)."""
     t0 = cycles()
-    _pair_chunk(c, p_chunk[c], p_chunk[c + 1], seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
+    _pair_chunk(c, p_chunk[c], p_chunk[c + 1], seg, p_i, p_j, p_key, p_h, p_touch, p_flag, p_near, s_pos, s_rad, s_mat, s_body,
                 b_pos, b_vel, b_w, b_mass, pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, err)
     t1 = cycles()
     tm[c, TM_PAIRS] += t1 - t0
@@ -743,17 +782,17 @@ def _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos
         _wall_chunk(c, b_chunk[c], b_chunk[c + 1], b_first, s_pos, s_rad, s_mat, b_pos, b_vel, b_w, b_mass,
                     w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                     mv_vel, mv_omega, mv_apt, w_active,
-                    sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
+                    sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, c_hint, wcount, b_whist,
                     pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err)
         tm[c, TM_WALLS] += cycles() - t1
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def contact_forces_par(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
+def contact_forces_par(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, p_near, s_pos, s_rad, s_mat, s_body,
                        b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
                        w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                        mv_vel, mv_omega, mv_apt, w_active,
-                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
+                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, c_hint, wcount, b_whist,
                        pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, tm):
     """Sphere-sphere (pair chunk c) and sphere-wall (body chunk c) forces into buffer c, the
     chunks in parallel: one parallel launch per step for all contacts."""
@@ -761,27 +800,27 @@ def contact_forces_par(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_po
     nt = max(min(int(fp[FP_THREADS]), nc), 1)
     for t in prange(nt):  # thread t takes chunks t, t + nt, ... (neighbouring chunks differ in work)
         for c in range(t, nc, nt):
-            _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
+            _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, p_near, s_pos, s_rad, s_mat, s_body,
                            b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
                            w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                            mv_vel, mv_omega, mv_apt, w_active,
-                           sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
+                           sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, c_hint, wcount, b_whist,
                            pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, tm)
 
 
 @njit(cache=True, error_model="numpy")
-def contact_forces_ser(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
+def contact_forces_ser(p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, p_near, s_pos, s_rad, s_mat, s_body,
                        b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
                        w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                        mv_vel, mv_omega, mv_apt, w_active,
-                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
+                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, c_hint, wcount, b_whist,
                        pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, tm):
     """Serial :func:`contact_forces_par`."""
     nc = p_chunk.shape[0] - 1
     for c in range(nc):
-        _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, s_pos, s_rad, s_mat, s_body,
+        _contact_chunk(c, p_chunk, seg, p_i, p_j, p_key, p_h, p_touch, p_flag, p_near, s_pos, s_rad, s_mat, s_body,
                        b_pos, b_vel, b_w, b_mass, has_walls, b_chunk, b_first,
                        w_kind, w_mat, w_p, w_n, w_r, w_len, verts, tris, tri_wall, tri_n, tri_plane, m_start, m_tri, mv_list,
                        mv_vel, mv_omega, mv_apt, w_active,
-                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, wcount, b_whist,
+                       sl_wall, sl_n, sl_h, c_wall, c_n, c_d, c_p, c_face, c_slot, c_cnt, c_hint, wcount, b_whist,
                        pair_tab, ip, fp, buf_f, buf_t, buf_m, buf_r, b_wq, buf_w, err, tm)

@@ -25,6 +25,13 @@ from .kernels import closest_point_cylinder, closest_point_triangle
 # farther than d from the triangle: the margin (1e-9 of a sphere's reach) is far above the
 # rounding of either distance (about 1e-16 of the coordinates)
 PLANE_REJECT_MARGIN = 1.0 + 1e-9
+# The pair scan's first test takes the radii in either order, the exact one the lower body's
+# first; the two sums differ by a few ulps (1e-15 relative), far inside this margin
+PAIR_SUPERSET_MARGIN = 1.0 + 1e-9
+# A centre whose squared distance from a cylinder's axis is below (R - reach)^2 (1 - 1e-9), or
+# above (R + reach)^2 (1 + 1e-9), is farther than its reach from the surface; the margins cover
+# the rounding of |x|^2 - (x.a)^2 against the closest-point computation
+INSIDE_SAFE = 1.0 - 1e-9
 
 
 @njit(cache=True)
@@ -175,34 +182,154 @@ def _segments(pi, pj, sbody, n_bodies):
     return key, seg
 
 
+_U1 = np.uint64(1)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _range_pairs(q, q1, xp, yp, zp, rp, bp, ip, skin, cpos, items, ai, aj, k):
+    """Pairs of sphere ``ip`` (cell-order row p) with the rows q..q1-1 whose gap is below the skin,
+    appended to ``ai`` (the sphere of the lower body) and ``aj`` from ``k`` on; returns the new end.
+
+    The test is the body-by-body scan's, ``d^2 < ((r_lower + skin) + r_upper)^2``, operands in
+    that order (the sum of three radii is not associative in the last bit).  The order-free sum
+    ``(r_p + skin) + r_q`` differs from it by a few ulps at most, so ``d^2`` below it times
+    (1 + 1e-9) is a superset test that saves the exact one for the few candidates that pass."""
+    while q < q1:
+        dx = cpos[q, 0] - xp; dy = cpos[q, 1] - yp; dz = cpos[q, 2] - zp
+        rq = cpos[q, 3]
+        d2 = dx * dx + dy * dy + dz * dz
+        lf = (rp + skin) + rq
+        if d2 < lf * lf * PAIR_SUPERSET_MARGIN:
+            bq = cpos[q, 4]
+            low = bp < bq
+            ra = rp if low else rq
+            rb = rq if low else rp
+            lim = (ra + skin) + rb
+            if d2 < lim * lim and bp != bq:
+                iq = items[q]
+                ai[k] = ip if low else iq
+                aj[k] = iq if low else ip
+                k += _U1
+        q += _U1
+    return k
+
+
+@njit(cache=True, error_model="numpy")
+def _column_pairs(ax, ay, cell_start, nx, ny, nz, cpos, items, skin, ai, aj, k):
+    """Pairs of the spheres in the cells of column (ax, ay) with those of the forward half of
+    their 27-cell stencil (the rest of their own cell and the cell above it; the column at
+    ay + 1; the three columns at ax + 1), so that each pair of spheres in neighbouring cells is
+    tested once.  Columns are contiguous in cell order, so each is one run of rows.  The caller
+    makes room for every candidate (:func:`_column_room`)."""
+    cbase = np.uint64((ax * ny + ay) * nz)
+    for az in range(nz):
+        c = cbase + np.uint64(az)
+        p0 = np.uint64(cell_start[c]); p1 = np.uint64(cell_start[c + _U1])
+        if p0 == p1:
+            continue
+        za = np.uint64(max(az - 1, 0)); zb = np.uint64(min(az + 2, nz))
+        for p in range(p0, p1):
+            p = np.uint64(p)
+            xp = cpos[p, 0]; yp = cpos[p, 1]; zp = cpos[p, 2]; rp = cpos[p, 3]; bp = cpos[p, 4]
+            ip = items[p]
+            k = _range_pairs(p + _U1, np.uint64(cell_start[cbase + zb]), xp, yp, zp, rp, bp, ip, skin, cpos, items,
+                             ai, aj, k)
+            if ay + 1 < ny:
+                c0 = cbase + np.uint64(nz)
+                k = _range_pairs(np.uint64(cell_start[c0 + za]), np.uint64(cell_start[c0 + zb]), xp, yp, zp, rp, bp,
+                                 ip, skin, cpos, items, ai, aj, k)
+            if ax + 1 < nx:
+                for by in range(max(ay - 1, 0), min(ay + 2, ny)):
+                    c0 = np.uint64(((ax + 1) * ny + by) * nz)
+                    k = _range_pairs(np.uint64(cell_start[c0 + za]), np.uint64(cell_start[c0 + zb]), xp, yp, zp,
+                                     rp, bp, ip, skin, cpos, items, ai, aj, k)
+    return k
+
+
+@njit(cache=True)
+def _column_room(ax, ay, cell_start, nx, ny, nz):
+    """An upper bound of the pairs :func:`_column_pairs` can add for column (ax, ay)."""
+    cbase = (ax * ny + ay) * nz
+    n_col = cell_start[cbase + nz] - cell_start[cbase]
+    if n_col == 0:
+        return 0
+    tot = 0
+    for bx in range(ax, min(ax + 2, nx)):
+        for by in range(max(ay - 1, 0), min(ay + 2, ny)):
+            c0 = (bx * ny + by) * nz
+            tot += cell_start[c0 + nz] - cell_start[c0]
+    return n_col * tot
+
+
+@njit(cache=True, error_model="numpy")
+def _by_body(src_i, src_j, of, sbody, n_b, dst_i, dst_j):
+    """Stable counting sort of the pairs by the body of ``src_i`` (``of == 0``) or ``src_j``."""
+    m = src_i.shape[0]
+    start = np.zeros(n_b + 1, np.int64)
+    bod = np.empty(m, np.int32)
+    src = src_i if of == 0 else src_j
+    for u in range(m):
+        b = sbody[np.uint64(src[u])]
+        bod[u] = b
+        start[b + 1] += 1
+    for b in range(n_b):
+        start[b + 1] += start[b]
+    for u in range(m):
+        b = bod[u]
+        t = start[b]
+        dst_i[t] = src_i[u]
+        dst_j[t] = src_j[u]
+        start[b] = t + 1
+
+
 @njit(cache=True)
 def build_pairs_ser(pos, rad, sbody, b_first, skin, lo, cell, nx, ny, nz, cell_start, items, cap_hint):
     """Sphere pairs of different bodies with gap < skin, sorted by body pair:
     ``(pi, pj, key, seg)``; ``key = body_i * n_bodies + body_j``, ``seg`` the segment starts.
-    One pass into arrays of ``cap_hint`` entries, grown when needed."""
+
+    The same list as :func:`build_pairs_par`, built in another order: each pair of spheres in
+    neighbouring cells is tested once, column by column (a half stencil; the body-by-body
+    build tests it from both sides and keeps one), then the pairs are sorted by the body of j
+    and, stably, by the body of i (two counting sorts), and each body pair's few pairs by
+    (i, j)."""
+    n = pos.shape[0]
     cpos = _cell_sorted(pos, rad, sbody, items)
     n_b = b_first.shape[0] - 1
-    cap = max(cap_hint, 16)
-    pi = np.empty(cap, np.int32)
-    pj = np.empty(cap, np.int32)
-    w = 0
-    for bb in range(n_b):
-        while True:
-            r = _body_pairs(bb, w, cap, pi, pj, b_first, pos, rad, sbody, skin, lo, cell, nx, ny, nz,
-                            cell_start, items, cpos)
-            if r >= 0:
-                w = r
-                break
-            cap = max(2 * cap, w - r + 16)
-            pi2 = np.empty(cap, np.int32)
-            pj2 = np.empty(cap, np.int32)
-            pi2[:w] = pi[:w]
-            pj2[:w] = pj[:w]
-            pi = pi2
-            pj = pj2
-    pi = pi[:w].copy()
-    pj = pj[:w].copy()
+    cap = max(cap_hint, 64)
+    ai = np.empty(cap, np.int32)
+    aj = np.empty(cap, np.int32)
+    k = np.uint64(0)
+    for ax in range(nx):
+        for ay in range(ny):
+            room = _column_room(ax, ay, cell_start, nx, ny, nz)
+            if room == 0:
+                continue
+            if np.int64(k) + room > ai.shape[0]:
+                cap = max(2 * ai.shape[0], np.int64(k) + room)
+                ai2 = np.empty(cap, np.int32)
+                aj2 = np.empty(cap, np.int32)
+                ai2[:k] = ai[:k]
+                aj2[:k] = aj[:k]
+                ai = ai2
+                aj = aj2
+            k = _column_pairs(ax, ay, cell_start, nx, ny, nz, cpos, items, skin, ai, aj, k)
+    m = np.int64(k)
+    ti = np.empty(m, np.int32)
+    tj = np.empty(m, np.int32)
+    _by_body(ai[:m], aj[:m], 1, sbody, n_b, ti, tj)
+    pi = np.empty(m, np.int32)
+    pj = np.empty(m, np.int32)
+    _by_body(ti, tj, 0, sbody, n_b, pi, pj)
     key, seg = _segments(pi, pj, sbody, n_b)
+    for g in range(seg.shape[0] - 1):
+        a = seg[g]
+        for u in range(a + 1, seg[g + 1]):
+            xi = pi[u]; xj = pj[u]
+            v = u - 1
+            while v >= a and (pi[v] > xi or (pi[v] == xi and pj[v] > xj)):
+                pi[v + 1] = pi[v]; pj[v + 1] = pj[v]
+                v -= 1
+            pi[v + 1] = xi; pj[v + 1] = xj
     return pi, pj, key, seg
 
 
@@ -262,13 +389,16 @@ def build_pairs_par(pos, rad, sbody, b_first, skin, lo, cell, nx, ny, nz, cell_s
     return pi, pj, key, seg
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def transfer_history(old_key, old_i, old_j, old_h, new_key, new_i, new_j):
     """Contact histories of the new pair list (tangential, and epsd2's rolling torque in
     columns 3-5), copied from the old list where the pair existed (both lists sorted by
-    (key, i, j): a merge join)."""
+    (key, i, j): a merge join), and the flags of the force loop's first pass: 1 where a nonzero
+    history was carried over."""
     m = new_key.shape[0]
-    h = np.zeros((m, old_h.shape[1]))
+    n_h = old_h.shape[1]
+    h = np.zeros((m, n_h))
+    flag = np.zeros(m, np.uint8)
     n_old = old_key.shape[0]
     a = 0
     for k in range(m):
@@ -279,9 +409,62 @@ def transfer_history(old_key, old_i, old_j, old_h, new_key, new_i, new_j):
         if a == n_old:
             break
         if old_key[a] == kk and old_i[a] == ki and old_j[a] == kj:
-            for col in range(old_h.shape[1]):
-                h[k, col] = old_h[a, col]
-    return h
+            nz = False
+            for col in range(n_h):
+                v = old_h[a, col]
+                h[k, col] = v
+                nz = nz or v != 0.0
+            if nz:
+                flag[k] = 1
+    return h, flag
+
+
+# Between rebuilds the force loop's first pass visits only the listed pairs that can touch.
+# A pair whose gap was g at the last build has closed by at most twice the largest sphere
+# displacement since, 2 ds, so it cannot touch while 2 ds < g.  The pairs with g below a
+# threshold T (a multiple of skin / NEAR_LEVELS), and those with a history to clear, are
+# listed in order; when 2 ds (with the margin below) reaches T the list is refreshed for the
+# next multiple.  The pairs visited are a superset of the touching ones, in list order, so the
+# touching pairs, their order and every force are those of a pass over the whole list.
+NEAR_LEVELS = 8
+# 1e-6 of the skin (nanometres), far above the rounding of gaps and displacements (1e-17 m)
+NEAR_MARGIN = 1e-6
+
+
+@njit(cache=True, error_model="numpy")
+def pair_gaps(pi, pj, pos, rad):
+    """Surface gap of each listed pair at the build (m)."""
+    m = pi.shape[0]
+    g = np.empty(m)
+    for k in range(m):
+        i = np.uint64(pi[k]); j = np.uint64(pj[k])
+        dx = pos[i, 0] - pos[j, 0]; dy = pos[i, 1] - pos[j, 1]; dz = pos[i, 2] - pos[j, 2]
+        g[k] = math.sqrt(dx * dx + dy * dy + dz * dz) - (rad[i] + rad[j])
+    return g
+
+
+@njit(cache=True)
+def near_threshold(ds, skin):
+    """The smallest multiple of skin / NEAR_LEVELS above 2 ds with its margin: the gap below
+    which a pair can touch before the next refresh."""
+    reach = 2.0 * ds * (1.0 + NEAR_MARGIN) + NEAR_MARGIN * skin
+    step = skin / NEAR_LEVELS
+    return (math.floor(reach / step) + 1.0) * step
+
+
+@njit(cache=True, error_model="numpy")
+def fill_near(gap, flag, thr, near):
+    """``near[:n]`` = the list positions with a gap below ``thr`` or a history (``flag``), in
+    order; the rest of ``near`` = the list length (so that a search for a chunk's range stops
+    there).  Returns n."""
+    m = gap.shape[0]
+    n = np.uint64(0)
+    for k in range(m):
+        near[n] = k
+        n += np.uint64((gap[k] < thr) | (flag[k] != 0))
+    for u in range(n, m):
+        near[u] = m
+    return np.int64(n)
 
 
 @njit(cache=True)
@@ -354,6 +537,15 @@ def build_wall_candidates(pos, rad, skin, w_kind, w_p, w_n, w_r, w_len, brute, v
                 d = (x - w_p[w, 0]) * w_n[w, 0] + (y - w_p[w, 1]) * w_n[w, 1] + (z - w_p[w, 2]) * w_n[w, 2]
                 near = d < lim
             else:
+                # the surface is at least |rho - R| from a point at distance rho from the axis: a
+                # sphere that far inside or outside needs no closest point
+                ex = x - w_p[w, 0]; ey = y - w_p[w, 1]; ez = z - w_p[w, 2]
+                sa = ex * w_n[w, 0] + ey * w_n[w, 1] + ez * w_n[w, 2]
+                rho2 = ex * ex + ey * ey + ez * ez - sa * sa
+                gin = w_r[w] - lim
+                gout = w_r[w] + lim
+                if (gin > 0.0 and rho2 < gin * gin * INSIDE_SAFE) or rho2 > gout * gout * PLANE_REJECT_MARGIN:
+                    continue
                 qx, qy, qz, ok = closest_point_cylinder(x, y, z, w_p[w, 0], w_p[w, 1], w_p[w, 2], w_n[w, 0],
                                                         w_n[w, 1], w_n[w, 2], w_r[w], w_len[w])
                 near = ok and (x - qx) ** 2 + (y - qy) ** 2 + (z - qz) ** 2 < lim * lim
