@@ -26,8 +26,8 @@ check off (a benchmark measures time, not heaps).
 The time per phase: the built-in engine times its phases inside the compiled step loop on every
 run (``RunDiagnostics.extra["phase_seconds"]``, :mod:`backends.numba_engine.clock`):
 sphere-sphere contacts (the body-pair segments of multi-sphere straws), sphere-wall and mesh
-contacts (tube, disc), neighbour rebuilds (their count too), chunk rebalancing, wall motion,
-the body update, and outside the loop the recording, at-rest checks and stage set-up;
+contacts (tube, disc), neighbour rebuilds (their count too), near-pair refreshes, chunk
+rebalancing, wall motion, the body update, and outside the loop the recording, at-rest checks and stage set-up;
 LIGGGHTS reports its own breakdown in its log (pair, neighbour, communication, output, other).
 Both are printed as median seconds per phase with their share of the run.
 

@@ -4,11 +4,15 @@ Sphere pairs are listed (i < j, different bodies) when their gap is below the sk
 to mesh-triangle candidates likewise.  Lists are rebuilt when a sphere has moved more than
 half the skin (or a sphere plus a moving mesh more than the skin) since the last build.
 
-The pair list is built body by body and sorted by body pair (key
-``body_i * n_bodies + body_j``, then sphere indices), so all sphere contacts of one body pair
-are contiguous ("segments"); the force loop counts the contacts of a segment before computing
-its forces (the damping share of :mod:`.forces`).  Tangential histories are carried from the
-old list to the new one by a merge join on the sorted keys, so they survive rebuilds.
+The pair list is sorted by body pair (key ``body_i * n_bodies + body_j``, then sphere
+indices), so all sphere contacts of one body pair are contiguous ("segments"); the force loop
+counts the contacts of a segment before computing its forces (the damping share of
+:mod:`.forces`).  One thread builds it on a half stencil (each pair of spheres in neighbouring
+cells tested once) and sorts it by counting; several build it body by body in ranges; both
+give the same list.  Tangential histories are carried from the old list to the new one by a
+merge join on the sorted keys, so they survive rebuilds.  Each pair's gap at the build is kept,
+so that between builds the force loop visits only the pairs near enough to touch
+(:func:`fill_near`).
 """
 
 from __future__ import annotations

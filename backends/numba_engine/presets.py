@@ -30,7 +30,8 @@ is named after.  The choices (columns of :data:`PRESETS`) and where they act:
     relative angular velocity; on a wall LIGGGHTS scales it by ``(R - delta/2)/(R - delta)``),
     ``k_r = k_t R*^2`` with ``k_t = 8 G* sqrt(R* delta)``, capped at ``mu_r |F_n| R*`` (the
     total normal force, damping included), never rotated with the contact, cleared when the
-    contact opens; no damping torque.
+    contact opens (LIGGGHTS 3.8 keeps a separated sphere pair's springs while the pair stays in
+    its neighbour list: docs/liggghts.md); no damping torque.
 ``rolling_arm``
     Lever arm of the rolling torque: ``"com_distance"`` (contact point to the body's centre of
     mass, EDEM's ``R_i``), ``"perpendicular"`` (that distance perpendicular to the body's
