@@ -263,9 +263,10 @@ def advance(n_steps, step, stage_step0, B, S, W, MV, C, BUF, NL, P, n_chunks, TM
                 TM[g, TM_REBALANCE] += t2 - t1
             else:
                 t2 = t1
-            if near_threshold(ds, skin) > fp[FP_NEAR]:
+            thr = near_threshold(ds, skin)
+            if thr > fp[FP_NEAR]:
                 # the spheres have moved far enough for pairs beyond the threshold to touch
-                fp[FP_NEAR] = near_threshold(ds, skin)
+                fp[FP_NEAR] = thr
                 fill_near(NL[11], NL[10], fp[FP_NEAR], NL[12])
                 t3 = cycles()
                 TM[g, TM_NEAR] += t3 - t2

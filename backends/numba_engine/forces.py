@@ -35,15 +35,13 @@ from numba import njit, prange
 
 from .clock import TM_PAIRS, TM_WALLS, cycles
 from .kernels import closest_point_cylinder, closest_point_triangle, hertz_mindlin, hertz_mindlin_liggghts
+from .neighbours import INSIDE_SAFE  # a sphere that far inside a cylinder cannot touch it
 from .presets import ROLL_CDT, ROLL_EDEM, ROLL_EPSD2, ROLL_RVD
 
 MAXC = 6  # wall contacts (and history slots) per sphere
 MERGE_COS = 0.985  # normals closer than ~10 degrees are one contact
 MATCH_COS = 0.5  # a slot follows its contact while the normal turns less than 60 degrees
 COPLANAR_TOL = 1e-6  # relative to the sphere radius
-# a sphere whose squared distance from a cylinder's axis is below (R - r)^2 (1 - 1e-9) cannot touch it:
-# the margin covers the rounding of |x|^2 - (x.a)^2 against the closest-point computation
-INSIDE_SAFE = 1.0 - 1e-9
 
 # integer parameters ip[...] (the contact-model preset, :mod:`.presets`)
 IP_ROLL_MODE = 0  # lever arm of the edem law: 0 com_distance, 1 perpendicular (2 reduced_radius: other laws)

@@ -296,7 +296,6 @@ def build_pairs_ser(pos, rad, sbody, b_first, skin, lo, cell, nx, ny, nz, cell_s
     build tests it from both sides and keeps one), then the pairs are sorted by the body of j
     and, stably, by the body of i (two counting sorts), and each body pair's few pairs by
     (i, j)."""
-    n = pos.shape[0]
     cpos = _cell_sorted(pos, rad, sbody, items)
     n_b = b_first.shape[0] - 1
     cap = max(cap_hint, 64)
